@@ -1,0 +1,498 @@
+"""Case files: TOML -> frozen dataclasses, with defaults, validation and `--set` overrides.
+
+Every key and its default lives in exactly one place: the dataclass fields below. Each field carries
+its unit, a one-line help text and its allowed range in `metadata`; the validator, `mps check`, the
+resolved TOML written into every output file and the README reference are all derived from them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+
+class CaseError(ValueError):
+    """A case file or an override is wrong; the message is one sentence for the user."""
+
+
+def _key(default: Any, unit: str, help: str, **rules: Any) -> Any:
+    """A case key: its default, unit, help text and validation rules (gt, ge, lt, le, choices)."""
+    return field(default=default, metadata={"unit": unit, "help": help, **rules})
+
+
+# --------------------------------------------------------------------------------------------------
+# The schema. Defaults reproduce Zhang & Wan (2012) case 1 (DESIGN.md section 2).
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Tank:
+    length: float = _key(0.6, "m", "inner length along x", gt=0.0)
+    height: float = _key(0.3, "m", "inner height along y", gt=0.0)
+    closed: bool = _key(True, "", "a ceiling of wall particles closes the tank")
+
+
+@dataclass(frozen=True)
+class Block:
+    x: tuple[float, float] = _key((0.0, 0.0), "m", "x range of the fluid rectangle, tank coordinates")
+    y: tuple[float, float] = _key((0.0, 0.0), "m", "y range of the fluid rectangle, tank coordinates")
+
+
+@dataclass(frozen=True)
+class Fluid:
+    depth: float | None = _key(
+        None, "m", "still water over the whole floor (default 0.06 when no fill is given)", gt=0.0
+    )
+    fill_ratio: float | None = _key(None, "", "depth as a fraction of the tank height", gt=0.0, le=1.0)
+    blocks: tuple[Block, ...] | None = _key(None, "", "fluid rectangles instead of a depth")
+    density: float = _key(1000.0, "kg/m^3", "density rho", gt=0.0)
+    viscosity: float = _key(1.01e-6, "m^2/s", "kinematic viscosity nu", ge=0.0)
+    gravity: float = _key(9.81, "m/s^2", "gravitational acceleration g, along -y", ge=0.0)
+
+
+DEFAULT_DEPTH = 0.06
+
+
+@dataclass(frozen=True)
+class ParticleSettings:
+    spacing: float = _key(0.003, "m", "initial particle spacing l0", gt=0.0)
+    wall_layers: int = _key(1, "", "layers of wall particles on the tank boundary", ge=1, le=3)
+    dummy_layers: int = _key(2, "", "layers of dummy particles outside the wall", ge=0, le=6)
+
+
+@dataclass(frozen=True)
+class Motion:
+    kind: str = _key("sway", "", "tank motion", choices=("none", "sway", "heave", "roll"))
+    amplitude: float = _key(0.06, "m or deg", "m for sway and heave, degrees for roll", ge=0.0)
+    period: float = _key(1.3, "s", "X(t) = amplitude sin(2 pi t / period)", gt=0.0)
+    ramp: float = _key(0.0, "s", "time over which the amplitude rises smoothly from 0", ge=0.0)
+    center: tuple[float, float] | None = _key(None, "m", "roll axis in tank coordinates (default: the tank centre)")
+
+
+@dataclass(frozen=True)
+class Time:
+    end: float = _key(8.0, "s", "simulated time", gt=0.0)
+    dt_per_period: float = _key(2e-4, "", "time step as a fraction of motion.period", gt=0.0, le=0.1)
+    dt: float | None = _key(None, "s", "time step; overrides dt_per_period", gt=0.0)
+
+
+@dataclass(frozen=True)
+class Method:
+    kernel: str = _key(
+        "zhang-wan", "", "weight function: eq. 4 (non-singular) or eq. 3", choices=("zhang-wan", "koshizuka")
+    )
+    gradient: str = _key("sum", "", "pressure gradient: (p_j + p_i), eq. 5, or (p_j - min p)", choices=("sum", "min"))
+    gamma: float = _key(0.01, "", "weight of the density term in the mixed source, eq. 14", ge=0.0, le=1.0)
+    surface: str = _key(
+        "vector", "", "free-surface test: |F| > alpha (eq. 16-17) or n* < beta n0", choices=("vector", "pnd")
+    )
+    alpha: float = _key(0.5, "", "threshold on |F| for the vector test", gt=0.0)
+    beta: float = _key(0.97, "", "n*/n0 at or above which a particle is interior", gt=0.0, le=1.0)
+    beta_low: float = _key(0.8, "", "n*/n0 below which a particle is surface (vector test)", gt=0.0, le=1.0)
+    re_pnd: float = _key(2.1, "l0", "radius for number density, gradient, divergence, surface", ge=1.2, le=5.0)
+    re_laplacian: float = _key(4.0, "l0", "radius for the Laplacian (PPE and viscosity)", ge=1.2, le=6.0)
+    dummy_pressure: str = _key(
+        "wall",
+        "",
+        "dummy pressure seen by the gradient: nearest wall's, that plus hydrostatic, or zero",
+        choices=("wall", "hydrostatic", "zero"),
+    )
+    clamp_negative: bool = _key(True, "", "negative pressures are set to zero after the solve")
+    collision_distance: float = _key(
+        0.5, "l0", "particles closer than this are pushed apart inelastically (0 = off)", ge=0.0, lt=1.0
+    )
+    collision_restitution: float = _key(0.2, "", "restitution of the collision guard", ge=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class Solver:
+    tolerance: float = _key(1e-8, "", "relative residual at which CG stops", gt=0.0, lt=1.0)
+    max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
+    hierarchy_reuse: int = _key(
+        1, "steps", "steps one AMG hierarchy is reused as preconditioner (1 = rebuild each step)", ge=1
+    )
+    compressibility: float = _key(
+        0.0, "", "small diagonal term (in units of the mean diagonal) that keeps the matrix definite", ge=0.0, le=0.1
+    )
+
+
+@dataclass(frozen=True)
+class Probe:
+    name: str = _key("", "", "probe name, used as the dataset name")
+    kind: str = _key("pressure", "", "pressure (Pa) or elevation (m)", choices=("pressure", "elevation"))
+    position: tuple[float, float] = _key((0.0, 0.0), "m", "tank coordinates; elevation probes use x only")
+    radius: float = _key(2.1, "l0", "radius of the kernel-weighted average around the position", gt=0.0, le=10.0)
+    time_window: float = _key(0.0, "s", "moving time average of the per-step values (0 = none)", ge=0.0)
+
+
+FRAME_FIELDS = ("position", "velocity", "pressure", "surface")
+
+
+@dataclass(frozen=True)
+class Output:
+    frame_interval: float = _key(0.02, "s", "time between particle frames", gt=0.0)
+    probe_interval: float = _key(0.0, "s", "time between probe samples (0 = every step)", ge=0.0)
+    fields: tuple[str, ...] = _key(FRAME_FIELDS, "", "particle fields stored in each frame", choices=FRAME_FIELDS)
+
+
+DEFAULT_PROBES: tuple[Probe, ...] = ()
+"""No probes unless the case asks for them: only the output asked for is computed."""
+
+
+@dataclass(frozen=True)
+class Case:
+    title: str = _key("untitled case", "", "one line naming the case and its source")
+    tank: Tank = field(default_factory=Tank)
+    fluid: Fluid = field(default_factory=Fluid)
+    particles: ParticleSettings = field(default_factory=ParticleSettings)
+    motion: Motion = field(default_factory=Motion)
+    time: Time = field(default_factory=Time)
+    method: Method = field(default_factory=Method)
+    solver: Solver = field(default_factory=Solver)
+    probes: tuple[Probe, ...] = DEFAULT_PROBES
+    output: Output = field(default_factory=Output)
+
+    # ---- derived quantities used by the solver ----
+
+    @property
+    def dt(self) -> float:
+        """The time step: `time.dt` if given, else `time.dt_per_period * motion.period`."""
+        if self.time.dt is not None:
+            return self.time.dt
+        return self.time.dt_per_period * self.motion.period
+
+    @property
+    def roll_center(self) -> tuple[float, float]:
+        if self.motion.center is not None:
+            return self.motion.center
+        return (0.5 * self.tank.length, 0.5 * self.tank.height)
+
+    @property
+    def fluid_blocks(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The fluid as rectangles (x0, x1, y0, y1) in tank coordinates."""
+        fluid = self.fluid
+        if fluid.blocks is not None:
+            return tuple((b.x[0], b.x[1], b.y[0], b.y[1]) for b in fluid.blocks)
+        depth = self.still_depth
+        return ((0.0, self.tank.length, 0.0, depth),)
+
+    @property
+    def still_depth(self) -> float:
+        """Still-water depth; for block fluid, the top of the highest block."""
+        fluid = self.fluid
+        if fluid.depth is not None:
+            return fluid.depth
+        if fluid.fill_ratio is not None:
+            return fluid.fill_ratio * self.tank.height
+        if fluid.blocks is not None:
+            return max(b.y[1] for b in fluid.blocks)
+        return DEFAULT_DEPTH
+
+
+SECTIONS: dict[str, type] = {
+    "tank": Tank,
+    "fluid": Fluid,
+    "particles": ParticleSettings,
+    "motion": Motion,
+    "time": Time,
+    "method": Method,
+    "solver": Solver,
+    "output": Output,
+}
+"""Table name -> dataclass; `probes` (array of tables) and `title` are handled separately."""
+
+TOP_LEVEL_KEYS = ("title", *SECTIONS, "probes")
+
+
+# --------------------------------------------------------------------------------------------------
+# Loading and validation
+# --------------------------------------------------------------------------------------------------
+
+
+def load_case(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Case:
+    """Read a case file, apply `--set key=value` overrides, validate, and return the frozen case."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise CaseError(f"case file {path} does not exist.") from None
+    except OSError as error:
+        raise CaseError(f"case file {path} cannot be read: {error.strerror}.") from None
+    return parse_case(text, overrides, source=str(path))
+
+
+def parse_case(text: str, overrides: list[str] | tuple[str, ...] = (), source: str = "<case>") -> Case:
+    """Parse TOML text into a validated case (see `load_case`)."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise CaseError(f"{source}: TOML syntax error: {error}.") from None
+    for override in overrides:
+        apply_override(raw, override)
+    return case_from_dict(raw)
+
+
+def apply_override(raw: dict[str, Any], override: str) -> None:
+    """Apply one `key=value` override (the value in TOML syntax) to the raw case dictionary.
+
+    Keys are dotted: `motion.period=1.5`, `method.kernel=koshizuka`, `probes.P1.position=[0.6, 0.1]`
+    (a probe is addressed by its name). A bare word that is not valid TOML is taken as a string, so
+    that `--set motion.kind=roll` works without shell-quoted TOML quotes.
+    """
+    key, sep, value_text = override.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise CaseError(f"--set {override!r} is not of the form key=value, for example motion.period=1.5.")
+    try:
+        value = tomllib.loads(f"value = {value_text.strip()}")["value"]
+    except tomllib.TOMLDecodeError:
+        value = value_text.strip()
+    parts = key.split(".")
+    if parts[0] == "probes":
+        if len(parts) != 3:
+            raise CaseError(f"--set key {key!r} must name a probe and a key, for example probes.P1.position.")
+        probes = raw.get("probes", [])
+        if not isinstance(probes, list):
+            raise CaseError("probes must be an array of tables ([[probes]]).")
+        matches = [p for p in probes if isinstance(p, dict) and p.get("name") == parts[1]]
+        if not matches:
+            names = [p.get("name") for p in probes if isinstance(p, dict)]
+            listed = ", ".join(map(str, names)) or "none"
+            raise CaseError(f"--set key {key!r} names no probe of this case; its probes are: {listed}.")
+        matches[0][parts[2]] = value
+        return
+    if parts[0] not in TOP_LEVEL_KEYS:
+        raise CaseError(f"--set key {key!r} is not a case key{_suggest(parts[0], TOP_LEVEL_KEYS)}.")
+    if parts[0] == "title":
+        if len(parts) != 1:
+            raise CaseError(f"--set key {key!r}: title has no sub-keys.")
+        raw["title"] = value
+        return
+    if len(parts) != 2:
+        raise CaseError(f"--set key {key!r} must be section.key, for example {parts[0]}.{_first_key(parts[0])}.")
+    table = raw.setdefault(parts[0], {})
+    if not isinstance(table, dict):
+        raise CaseError(f"{parts[0]} must be a table.")
+    table[parts[1]] = value
+
+
+def _first_key(section: str) -> str:
+    return dataclasses.fields(SECTIONS[section])[0].name
+
+
+def _suggest(name: str, choices: Any) -> str:
+    close = difflib.get_close_matches(name, list(choices), n=1, cutoff=0.5)
+    return f"; did you mean {close[0]!r}?" if close else f"; valid keys are {', '.join(choices)}"
+
+
+def case_from_dict(raw: dict[str, Any]) -> Case:
+    """Validate a raw TOML dictionary and build the frozen case; every error is a `CaseError`."""
+    for name in raw:
+        if name not in TOP_LEVEL_KEYS:
+            raise CaseError(f"unknown top-level key {name!r}{_suggest(name, TOP_LEVEL_KEYS)}.")
+    values: dict[str, Any] = {}
+    if "title" in raw:
+        values["title"] = _check_value(Case, _field(Case, "title"), raw["title"], "title")
+    for section, cls in SECTIONS.items():
+        if section in raw:
+            values[section] = _build(cls, raw[section], section)
+    if "probes" in raw:
+        probes = raw["probes"]
+        if not isinstance(probes, list) or not all(isinstance(p, dict) for p in probes):
+            raise CaseError("probes must be an array of tables, written [[probes]].")
+        values["probes"] = tuple(_build(Probe, p, f"probes[{i}]") for i, p in enumerate(probes))
+    case = Case(**values)
+    check_consistency(case)
+    return case
+
+
+def _field(cls: type, name: str) -> dataclasses.Field:
+    return next(f for f in dataclasses.fields(cls) if f.name == name)
+
+
+def _build(cls: type, table: Any, where: str) -> Any:
+    if not isinstance(table, dict):
+        raise CaseError(f"{where} must be a table, got {table!r}.")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for name in table:
+        if name not in fields:
+            raise CaseError(f"unknown key {where}.{name}{_suggest(name, fields)}.")
+    values = {name: _check_value(cls, fields[name], value, f"{where}.{name}") for name, value in table.items()}
+    return cls(**values)
+
+
+def _type_name(annotation: str) -> str:
+    return annotation.replace(" | None", "")
+
+
+def _check_value(cls: type, f: dataclasses.Field, value: Any, where: str) -> Any:
+    """Check one value against its field's type and rules; return it in the dataclass's type."""
+    annotation = str(f.type)
+    rules = f.metadata
+    if f.name == "blocks":
+        if not isinstance(value, list) or not value:
+            raise CaseError(f"{where} must be a non-empty array of tables {{ x = [x0, x1], y = [y0, y1] }}.")
+        return tuple(_build(Block, block, f"{where}[{i}]") for i, block in enumerate(value))
+    base = _type_name(annotation)
+    if base == "bool":
+        if not isinstance(value, bool):
+            raise CaseError(f"{where} = {value!r} must be true or false.")
+        return value
+    if base == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise CaseError(f"{where} = {value!r} must be an integer.")
+        _check_range(value, rules, where)
+        return value
+    if base == "float":
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise CaseError(f"{where} = {value!r} must be a number.")
+        value = float(value)
+        if not math.isfinite(value):
+            raise CaseError(f"{where} = {value!r} must be a finite number.")
+        _check_range(value, rules, where)
+        return value
+    if base == "str":
+        if not isinstance(value, str):
+            raise CaseError(f"{where} = {value!r} must be a string.")
+        choices = rules.get("choices")
+        if choices and value not in choices:
+            raise CaseError(
+                f"{where} = {value!r} is not allowed{_suggest(value, choices).replace('valid keys', 'choices')}"
+                f"; choose one of {', '.join(map(repr, choices))}."
+            )
+        return value
+    if base == "tuple[float, float]":
+        if (
+            not isinstance(value, list)
+            or len(value) != 2
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        ):
+            raise CaseError(f"{where} = {value!r} must be a pair of numbers [a, b].")
+        return (float(value[0]), float(value[1]))
+    if base == "tuple[str, ...]":
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise CaseError(f"{where} = {value!r} must be an array of strings.")
+        choices = rules.get("choices", ())
+        for v in value:
+            if v not in choices:
+                raise CaseError(f"{where} contains {v!r}; allowed are {', '.join(map(repr, choices))}.")
+        return tuple(value)
+    raise AssertionError(f"no validator for {annotation}")  # a schema bug, not user input
+
+
+def _check_range(value: float, rules: Any, where: str) -> None:
+    bounds = (
+        ("gt", lambda v, b: v > b, "greater than"),
+        ("ge", lambda v, b: v >= b, "at least"),
+        ("lt", lambda v, b: v < b, "less than"),
+        ("le", lambda v, b: v <= b, "at most"),
+    )
+    for name, ok, words in bounds:
+        if name in rules and not ok(value, rules[name]):
+            raise CaseError(f"{where} = {value!r} must be {words} {rules[name]!r}.")
+
+
+def check_consistency(case: Case) -> None:
+    """Refuse impossible geometry and contradictory keys, with the reason."""
+    tank, fluid, l0 = case.tank, case.fluid, case.particles.spacing
+    for name, size in (("tank.length", tank.length), ("tank.height", tank.height)):
+        cells = size / l0
+        if abs(cells - round(cells)) > 1e-6 * max(1.0, cells) or round(cells) < 4:
+            raise CaseError(
+                f"{name} = {size!r} is not a whole number (at least 4) of particles.spacing = {l0!r} "
+                f"({cells:.3f} spacings); choose a spacing that divides it."
+            )
+    given = [k for k in ("depth", "fill_ratio", "blocks") if getattr(fluid, k) is not None]
+    if len(given) > 1:
+        raise CaseError(f"fluid.{given[0]} and fluid.{given[1]} are both given; give one of depth, fill_ratio, blocks.")
+    if fluid.blocks is None:
+        depth = case.still_depth
+        key = "fluid.fill_ratio" if fluid.fill_ratio is not None else "fluid.depth"
+        if depth >= tank.height - 0.5 * l0 and tank.closed:
+            raise CaseError(f"{key} gives a depth of {depth!r} m, which reaches the ceiling at {tank.height!r} m.")
+        if depth > tank.height:
+            raise CaseError(f"{key} gives a depth of {depth!r} m, above the tank height {tank.height!r} m.")
+        if depth < 4 * l0 - 1e-12:
+            raise CaseError(
+                f"{key} gives a depth of {depth!r} m, fewer than 4 particles of spacing {l0!r} m across it."
+            )
+    else:
+        for i, (x0, x1, y0, y1) in enumerate(case.fluid_blocks):
+            where = f"fluid.blocks[{i}]"
+            if not (x0 < x1 and y0 < y1):
+                raise CaseError(f"{where} has x = [{x0}, {x1}], y = [{y0}, {y1}]; each range must increase.")
+            if x0 < 0 or y0 < 0 or x1 > tank.length + 1e-12 or y1 > tank.height + 1e-12:
+                raise CaseError(f"{where} extends outside the tank [0, {tank.length}] x [0, {tank.height}] m.")
+            if min(x1 - x0, y1 - y0) < 4 * l0 - 1e-12:
+                raise CaseError(f"{where} is narrower than 4 particles of spacing {l0!r} m.")
+    if case.method.beta_low >= case.method.beta:
+        raise CaseError(f"method.beta_low = {case.method.beta_low!r} must be below method.beta = {case.method.beta!r}.")
+    if case.method.re_laplacian < case.method.re_pnd:
+        raise CaseError(
+            f"method.re_laplacian = {case.method.re_laplacian!r} must be at least method.re_pnd = {case.method.re_pnd!r}."
+        )
+    if case.motion.kind == "roll" and case.motion.amplitude >= 60.0:
+        raise CaseError(f"motion.amplitude = {case.motion.amplitude!r} degrees of roll must be below 60.")
+    if case.dt > 0.5 * case.time.end:
+        raise CaseError(f"the time step {case.dt!r} s is longer than half of time.end = {case.time.end!r} s.")
+    names = [p.name for p in case.probes]
+    for i, probe in enumerate(case.probes):
+        where = f"probes[{i}]"
+        if not probe.name or not all(c.isalnum() or c in "_-" for c in probe.name):
+            raise CaseError(f"{where}.name = {probe.name!r} must be a non-empty name of letters, digits, _ and -.")
+        if names.count(probe.name) > 1:
+            raise CaseError(f"{where}.name = {probe.name!r} is used by more than one probe.")
+        x, y = probe.position
+        tol = 1e-9
+        if not (-tol <= x <= tank.length + tol) or (probe.kind == "pressure" and not (-tol <= y <= tank.height + tol)):
+            raise CaseError(
+                f"{where}.position = [{x}, {y}] is outside the tank [0, {tank.length}] x [0, {tank.height}] m."
+            )
+
+
+# --------------------------------------------------------------------------------------------------
+# Resolved TOML out
+# --------------------------------------------------------------------------------------------------
+
+
+def case_to_dict(case: Case) -> dict[str, Any]:
+    """The resolved case as plain TOML-able data: every key with its value, unset options left out."""
+
+    def plain(value: Any) -> Any:
+        if dataclasses.is_dataclass(value):
+            return {
+                f.name: plain(getattr(value, f.name))
+                for f in dataclasses.fields(value)
+                if getattr(value, f.name) is not None
+            }
+        if isinstance(value, tuple):
+            return [plain(v) for v in value]
+        return value
+
+    data = plain(case)
+    if case.motion.kind == "roll":
+        data["motion"]["center"] = list(case.roll_center)
+    return data
+
+
+def case_to_toml(case: Case) -> str:
+    """The resolved case as TOML text; `parse_case` of it gives the same case back."""
+    return tomli_w.dumps(case_to_dict(case))
+
+
+def schema_rows() -> list[tuple[str, Any, str, str]]:
+    """(key, default, unit, help) for every case key, for `mps check --keys` and the README."""
+    rows: list[tuple[str, Any, str, str]] = [("title", Case.title, "", _field(Case, "title").metadata["help"])]
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            rows.append((f"{section}.{f.name}", f.default, f.metadata["unit"], f.metadata["help"]))
+    for f in dataclasses.fields(Probe):
+        rows.append((f"probes[].{f.name}", f.default, f.metadata["unit"], f.metadata["help"]))
+    return rows

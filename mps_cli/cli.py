@@ -1,0 +1,176 @@
+"""The `mps` command line: a thin shell that parses, loads the case, calls one function, maps errors.
+
+Exit status: 0 success, 1 the simulation failed (diverged, PPE did not converge), 2 the case or the
+command line is wrong, 130 the run was interrupted (Ctrl-C or SIGTERM; the file keeps its frames).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import click
+
+from mps_cli import __version__
+from mps_cli.case import Case, CaseError, case_to_toml, load_case, schema_rows
+from mps_cli.store import StoreError
+
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class InputError(click.ClickException):
+    """Bad input: one sentence, exit status 2, no traceback."""
+
+    exit_code = EXIT_USAGE
+
+
+def _load(case_path: str, overrides: tuple[str, ...]) -> Case:
+    try:
+        return load_case(case_path, overrides)
+    except CaseError as error:
+        raise InputError(str(error)) from None
+
+
+set_option = click.option(
+    "--set",
+    "overrides",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Override a case key with a TOML value, e.g. --set motion.period=1.5 (repeatable).",
+)
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="mps")
+def main() -> None:
+    """Violent sloshing in tanks by the improved MPS method (Zhang & Wan 2012)."""
+
+
+@main.command()
+@click.argument("case_path", metavar="CASE", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="HDF5 output file [default: <case stem>.h5].")
+@click.option("--end-time", type=float, help="Simulated time in s; overrides time.end.")
+@set_option
+@click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar or summary.")
+def run(
+    case_path: str, output: str | None, end_time: float | None, overrides: tuple[str, ...], overwrite: bool, quiet: bool
+) -> None:
+    """Run CASE (a TOML case file) and write particle frames and probe histories to HDF5."""
+    from mps_cli.run import kernels_cached, run_case
+    from mps_cli.store import check_writable
+
+    if end_time is not None:
+        overrides = (*overrides, f"time.end={end_time!r}")
+    case = _load(case_path, overrides)
+    out = Path(output) if output else Path.cwd() / (Path(case_path).stem + ".h5")
+    try:
+        check_writable(out, overwrite)
+    except StoreError as error:
+        raise InputError(str(error)) from None
+    say = (lambda *a, **k: None) if quiet else (lambda text, **k: click.echo(text, err=True, **k))
+    say(f"{case.title}")
+    if not kernels_cached():
+        say("Compiling the numerical kernels (first run only; cached for later runs)...")
+    bar = None if quiet else ProgressLine()
+    try:
+        result = run_case(case, out, overwrite=overwrite, progress=bar)
+    except StoreError as error:
+        raise InputError(str(error)) from None
+    if bar is not None:
+        bar.close()
+    say(
+        f"{result.status}: {result.steps} steps to t = {result.simulated_time:.4f} s in {result.wall_seconds:.1f} s "
+        f"({1e3 * result.wall_seconds / max(result.steps, 1):.2f} ms/step, {result.mean_cg_iterations:.1f} CG "
+        f"iterations/step); {result.frames} frames in {result.output}"
+    )
+    if result.status == "diverged":
+        click.echo(f"Error: the simulation diverged: {result.message}; the frames up to it are kept.", err=True)
+        sys.exit(EXIT_FAILED)
+    if result.status == "interrupted":
+        click.echo(f"Interrupted: {result.message}; {result.frames} frames kept in {result.output}.", err=True)
+        sys.exit(EXIT_INTERRUPTED)
+
+
+@main.command()
+@click.argument("case_path", metavar="CASE", type=click.Path(dir_okay=False))
+@set_option
+def check(case_path: str, overrides: tuple[str, ...]) -> None:
+    """Validate CASE, print the resolved case and the particle counts; run nothing."""
+    from mps_cli.geometry import initial_particles, lattice_constants, particle_counts
+
+    case = _load(case_path, overrides)
+    counts = particle_counts(initial_particles(case))
+    constants = lattice_constants(
+        case.method.kernel, case.method.re_pnd, case.method.re_laplacian, case.particles.spacing
+    )
+    steps = round(case.time.end / case.dt)
+    frames = int(case.time.end / case.output.frame_interval + 1e-9) + 1
+    click.echo(f"# {case_path}: valid")
+    click.echo(
+        f"# particles: {counts['fluid']} fluid, {counts['wall']} wall, {counts['dummy']} dummy, {counts['total']} in all"
+    )
+    click.echo(
+        f"# n0 = {constants.n0:.6f} (r_e = {case.method.re_pnd} l0), n0 = {constants.n0_laplacian:.6f} and "
+        f"lambda = {constants.lam / case.particles.spacing**2:.6f} l0^2 (r_e = {case.method.re_laplacian} l0)"
+    )
+    click.echo(f"# dt = {case.dt:.6g} s, {steps} steps, {frames} frames")
+    click.echo(case_to_toml(case), nl=False)
+
+
+@main.command()
+def keys() -> None:
+    """List every case key with its default, unit and meaning."""
+    for key, default, unit, help_text in schema_rows():
+        shown = "(none)" if default is None else repr(default)
+        click.echo(f"{key:32s} {shown:24s} {unit:8s} {help_text}")
+
+
+class ProgressLine:
+    """A one-line progress report on stderr: simulated time, steps per second, ETA.
+
+    On a terminal the line is redrawn in place; otherwise a line is printed every 10 %.
+    """
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self._next_tenth = 1
+        self._drawn = False
+        self._started = time.perf_counter()
+
+    def __call__(self, p: object) -> None:
+        from mps_cli.run import Progress
+
+        assert isinstance(p, Progress)
+        fraction = min(p.time / p.end, 1.0) if p.end > 0 else 1.0
+        width = 24
+        filled = int(round(width * fraction))
+        eta = _clock(p.eta_seconds) if p.eta_seconds != float("inf") else "--:--"
+        text = (
+            f"t = {p.time:7.3f} / {p.end:.3f} s [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}%"
+            f"  {p.steps_per_second:6.1f} steps/s  ETA {eta}"
+        )
+        if self.tty:
+            click.echo("\r" + text, nl=False, err=True)
+            self._drawn = True
+        elif fraction * 10 >= self._next_tenth:
+            self._next_tenth = int(fraction * 10) + 1
+            click.echo(text, err=True)
+
+    def close(self) -> None:
+        if self._drawn:
+            click.echo("", err=True)
+
+
+def _clock(seconds: float) -> str:
+    seconds = int(round(seconds))
+    hours, rest = divmod(seconds, 3600)
+    minutes, secs = divmod(rest, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:02d}:{secs:02d}"
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

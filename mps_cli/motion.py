@@ -1,0 +1,94 @@
+"""Rigid tank motion: pose and velocity at time t, and the maps between tank and inertial frames.
+
+The pose is (x, y, angle): a point b fixed in the tank sits at r = (x, y) + R(angle) b in the
+inertial frame, so (x, y) is where the tank-frame origin (inner bottom-left corner) is. Excitation,
+Zhang & Wan (2012) eq. 18: X(t) = A s(t) sin(2 pi t / T), with s(t) a smooth ramp
+s = (1 - cos(pi t / ramp)) / 2 for t < ramp and 1 after.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mps_cli.case import Case
+
+
+@dataclass(frozen=True)
+class TankState:
+    x: float  # m, inertial position of the tank-frame origin
+    y: float
+    angle: float  # rad, counter-clockwise
+    vx: float  # m/s, velocity of the tank-frame origin
+    vy: float
+    omega: float  # rad/s
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        return (self.x, self.y, self.angle)
+
+
+def _ramp(t: float, ramp: float) -> tuple[float, float]:
+    """The ramp factor s(t) and its derivative."""
+    if ramp <= 0.0 or t >= ramp:
+        return 1.0, 0.0
+    if t <= 0.0:
+        return 0.0, 0.0
+    phase = math.pi * t / ramp
+    return 0.5 * (1.0 - math.cos(phase)), 0.5 * math.pi / ramp * math.sin(phase)
+
+
+def excitation(case: Case, t: float) -> tuple[float, float]:
+    """The excitation X(t) (m for sway and heave, rad for roll) and its rate dX/dt."""
+    motion = case.motion
+    if motion.kind == "none":
+        return 0.0, 0.0
+    amplitude = math.radians(motion.amplitude) if motion.kind == "roll" else motion.amplitude
+    omega = 2.0 * math.pi / motion.period
+    s, ds = _ramp(t, motion.ramp)
+    value = amplitude * s * math.sin(omega * t)
+    rate = amplitude * (ds * math.sin(omega * t) + s * omega * math.cos(omega * t))
+    return value, rate
+
+
+def tank_state(case: Case, t: float) -> TankState:
+    """Pose and velocity of the tank at time t."""
+    value, rate = excitation(case, t)
+    kind = case.motion.kind
+    if kind == "sway":
+        return TankState(value, 0.0, 0.0, rate, 0.0, 0.0)
+    if kind == "heave":
+        return TankState(0.0, value, 0.0, 0.0, rate, 0.0)
+    if kind == "roll":
+        cx, cy = case.roll_center
+        cos_a, sin_a = math.cos(value), math.sin(value)
+        # The roll axis c stays put: origin = c - R(angle) c, and its velocity is omega z x (origin - c).
+        ox = cx - (cos_a * cx - sin_a * cy)
+        oy = cy - (sin_a * cx + cos_a * cy)
+        return TankState(ox, oy, value, -rate * (oy - cy), rate * (ox - cx), rate)
+    return TankState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def to_inertial(body: np.ndarray, state: TankState) -> np.ndarray:
+    """Inertial positions (M, 2) of points given in tank coordinates."""
+    cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)
+    x = state.x + cos_a * body[:, 0] - sin_a * body[:, 1]
+    y = state.y + sin_a * body[:, 0] + cos_a * body[:, 1]
+    return np.stack([x, y], axis=1)
+
+
+def to_tank(position: np.ndarray, state: TankState) -> np.ndarray:
+    """Tank coordinates (M, 2) of inertial positions: b = R(-angle) (r - origin)."""
+    cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)
+    dx = position[:, 0] - state.x
+    dy = position[:, 1] - state.y
+    return np.stack([cos_a * dx + sin_a * dy, -sin_a * dx + cos_a * dy], axis=1)
+
+
+def rigid_velocity(position: np.ndarray, state: TankState) -> np.ndarray:
+    """Velocity (M, 2) of tank-fixed points at inertial positions: v = v_origin + omega z x (r - origin)."""
+    u = state.vx - state.omega * (position[:, 1] - state.y)
+    v = state.vy + state.omega * (position[:, 0] - state.x)
+    return np.stack([u, v], axis=1)

@@ -1,0 +1,226 @@
+"""MPS particle operators (Numba): weights, number density, gradient, Laplacian, divergence, surface.
+
+Zhang & Wan (2012), section 2; D = 2 and sums run over neighbours j != i with r_ij < r_e. Every
+kernel takes arrays and scalars only: positions (N, 2), a neighbour list in compressed-row form
+(`offsets`, `indices`, see `neighbors.py`), the number of rows to compute, and the method's
+scalars. Integer codes select the variant, so the standard and the improved MPS share one kernel.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+DIM = 2
+
+KERNELS = {"zhang-wan": 0, "koshizuka": 1}
+"""Weight functions: eq. 4, non-singular (0), and eq. 3, Koshizuka (1)."""
+GRADIENTS = {"sum": 0, "min": 1}
+"""Pressure gradients: (p_j + p_i) of eq. 5 (0), and the standard (p_j - min p) (1)."""
+SURFACE_TESTS = {"vector": 0, "pnd": 1}
+"""Free-surface tests: |F| > alpha in the n* window of eq. 15-17 (0), and n* < beta n0 (1)."""
+
+_KOSHIZUKA_FLOOR = 1e-6  # r / r_e below which eq. 3 is evaluated at the floor, not at infinity
+
+
+@njit(cache=True)
+def weight(kernel, r, re):
+    """w(r): eq. 4, r_e / (0.85 r + 0.15 r_e) - 1, or eq. 3, r_e / r - 1; zero for r >= r_e."""
+    if r >= re:
+        return 0.0
+    if kernel == 0:
+        return re / (0.85 * r + 0.15 * re) - 1.0
+    return re / max(r, _KOSHIZUKA_FLOOR * re) - 1.0
+
+
+def weight_scalar(kernel: int, r: float, re: float) -> float:
+    """The weight for plain Python callers (lattice constants, probes)."""
+    return float(weight(kernel, r, re))
+
+
+@njit(cache=True, parallel=True)
+def number_density(position, offsets, indices, rows, kernel, re):
+    """n_i = sum_j w(r_ij), eq. 6."""
+    n = np.zeros(rows)
+    for i in prange(rows):
+        total = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            r = math.hypot(position[j, 0] - position[i, 0], position[j, 1] - position[i, 1])
+            total += weight(kernel, r, re)
+        n[i] = total
+    return n
+
+
+@njit(cache=True, parallel=True)
+def surface_vector(position, offsets, indices, rows, kernel, re, n0):
+    """F_i = D/n0 sum_j (r_i - r_j)/r_ij w(r_ij), eq. 16: points out of the fluid at the surface."""
+    f = np.zeros((rows, 2))
+    for i in prange(rows):
+        fx = 0.0
+        fy = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[i, 0] - position[j, 0]
+            dy = position[i, 1] - position[j, 1]
+            r = math.hypot(dx, dy)
+            if r < re and r > 0.0:
+                w = weight(kernel, r, re) / r
+                fx += dx * w
+                fy += dy * w
+        f[i, 0] = DIM / n0 * fx
+        f[i, 1] = DIM / n0 * fy
+    return f
+
+
+@njit(cache=True, parallel=True)
+def classify_surface(n, f, rows, test, n0, alpha, beta, beta_low):
+    """Free-surface flags. Vector test (eq. 15-17): n < beta_low n0 -> surface, n >= beta n0 ->
+    interior, in between surface when |F| > alpha. PND test (eq. 15): surface when n < beta n0."""
+    surface = np.zeros(rows, np.bool_)
+    for i in prange(rows):
+        if test == 1:
+            surface[i] = n[i] < beta * n0
+        elif n[i] < beta_low * n0:
+            surface[i] = True
+        elif n[i] >= beta * n0:
+            surface[i] = False
+        else:
+            surface[i] = math.hypot(f[i, 0], f[i, 1]) > alpha
+    return surface
+
+
+@njit(cache=True, parallel=True)
+def divergence(position, velocity, offsets, indices, rows, kernel, re, n0):
+    """<div u>_i = D/n0 sum_j (u_j - u_i).(r_j - r_i) / r_ij^2 w(r_ij)."""
+    div = np.zeros(rows)
+    for i in prange(rows):
+        total = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            r2 = dx * dx + dy * dy
+            if r2 > 0.0:
+                w = weight(kernel, math.sqrt(r2), re)
+                total += ((velocity[j, 0] - velocity[i, 0]) * dx + (velocity[j, 1] - velocity[i, 1]) * dy) / r2 * w
+        div[i] = DIM / n0 * total
+    return div
+
+
+@njit(cache=True, parallel=True)
+def laplacian_scalar(position, phi, offsets, indices, rows, kernel, re, n0_laplacian, lam):
+    """<lap phi>_i = 2D/(n0 lambda) sum_j (phi_j - phi_i) w(r_ij), eq. 7."""
+    lap = np.zeros(rows)
+    scale = 2.0 * DIM / (n0_laplacian * lam)
+    for i in prange(rows):
+        total = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            r = math.hypot(position[j, 0] - position[i, 0], position[j, 1] - position[i, 1])
+            total += (phi[j] - phi[i]) * weight(kernel, r, re)
+        lap[i] = scale * total
+    return lap
+
+
+@njit(cache=True, parallel=True)
+def laplacian_vector(position, u, offsets, indices, rows, kernel, re, n0_laplacian, lam):
+    """<lap u>_i of a 2-vector field, eq. 7 per component (used for viscosity)."""
+    lap = np.zeros((rows, 2))
+    scale = 2.0 * DIM / (n0_laplacian * lam)
+    for i in prange(rows):
+        tx = 0.0
+        ty = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            r = math.hypot(position[j, 0] - position[i, 0], position[j, 1] - position[i, 1])
+            w = weight(kernel, r, re)
+            tx += (u[j, 0] - u[i, 0]) * w
+            ty += (u[j, 1] - u[i, 1]) * w
+        lap[i, 0] = scale * tx
+        lap[i, 1] = scale * ty
+    return lap
+
+
+@njit(cache=True, parallel=True)
+def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
+    """Pressure gradient. Sum form, eq. 5: D/n0 sum_j (p_j + p_i)/r_ij^2 (r_j - r_i) w(r_ij).
+    Min form (Koshizuka & Oka 1996): D/n0 sum_j (p_j - p_min)/r_ij^2 (r_j - r_i) w(r_ij), with p_min
+    the smallest pressure among i and its neighbours within r_e."""
+    grad = np.zeros((rows, 2))
+    for i in prange(rows):
+        base = p[i]
+        if form == 1:
+            for k in range(offsets[i], offsets[i + 1]):
+                j = indices[k]
+                dx = position[j, 0] - position[i, 0]
+                dy = position[j, 1] - position[i, 1]
+                if dx * dx + dy * dy < re * re and p[j] < base:
+                    base = p[j]
+        gx = 0.0
+        gy = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            r2 = dx * dx + dy * dy
+            if r2 > 0.0 and r2 < re * re:
+                w = weight(kernel, math.sqrt(r2), re)
+                if form == 0:
+                    c = (p[j] + p[i]) / r2 * w
+                else:
+                    c = (p[j] - base) / r2 * w
+                gx += c * dx
+                gy += c * dy
+        grad[i, 0] = DIM / n0 * gx
+        grad[i, 1] = DIM / n0 * gy
+    return grad
+
+
+@njit(cache=True, parallel=True)
+def collision_guard(position, velocity, kind, offsets, indices, rows, distance, restitution, fluid_kind):
+    """Velocity changes that push apart fluid particles closer than `distance` and approaching.
+
+    Koshizuka et al. (1998): the approach speed along the line of centres is reversed with
+    restitution e; between two fluid particles (equal mass) each takes half of (1 + e) v_n, against a
+    wall or dummy (moving with the tank, infinite mass) the fluid particle takes all of it. Changes
+    are computed from the old velocities of all pairs and applied together.
+    """
+    dv = np.zeros((rows, 2))
+    d2 = distance * distance
+    for i in prange(rows):
+        if kind[i] != fluid_kind:
+            continue
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            r2 = dx * dx + dy * dy
+            if r2 >= d2 or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            ex = dx / r
+            ey = dy / r
+            approach = (velocity[i, 0] - velocity[j, 0]) * ex + (velocity[i, 1] - velocity[j, 1]) * ey
+            if approach <= 0.0:
+                continue
+            share = 0.5 if kind[j] == fluid_kind else 1.0
+            impulse = share * (1.0 + restitution) * approach
+            dv[i, 0] -= impulse * ex
+            dv[i, 1] -= impulse * ey
+    return dv
+
+
+@njit(cache=True)
+def minimum_distance(position, offsets, indices, rows):
+    """Smallest distance between a particle of the first `rows` and any neighbour."""
+    best = np.inf
+    for i in range(rows):
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            d = math.hypot(position[j, 0] - position[i, 0], position[j, 1] - position[i, 1])
+            if d < best:
+                best = d
+    return best

@@ -1,0 +1,188 @@
+"""The pressure Poisson equation: SPD assembly (Numba, straight to CSR) and AMG-preconditioned CG.
+
+Unknowns are all fluid and wall particles, indices 0..m-1 (they come first in the particle arrays),
+so the system keeps its size from step to step and an AMG hierarchy can be reused. With the
+Laplacian of eq. 7 the equation lap p_i = s_i becomes, after multiplying by -n0 lambda / (2D),
+
+    sum_j w_ij (p_i - p_j) = -(n0 lambda / 2D) s_i,
+
+    s_i = (1 - gamma) rho/dt <div u*>_i - gamma rho/dt^2 (n*_i - n0)/n0      (eq. 14).
+
+A free-surface particle is Dirichlet (p = 0): its row becomes p_i = 0 and its column drops out of
+the other rows while its weight stays on their diagonal, so the matrix is symmetric positive
+definite wherever every connected group of unknowns touches the surface. Dummy particles are not
+unknowns and their terms are left out of the Laplacian: a zero normal gradient behind the wall.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pyamg
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from numba import njit, prange
+
+from mps_cli.operators import weight
+
+DIM = 2
+
+
+@njit(cache=True, parallel=True)
+def _row_counts(position, offsets, indices, m, dirichlet, re):
+    counts = np.ones(m, np.int64)  # the diagonal
+    for i in prange(m):
+        if dirichlet[i]:
+            continue
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if j >= m or dirichlet[j]:
+                continue
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            if dx * dx + dy * dy < re * re:
+                counts[i] += 1
+    return counts
+
+
+@njit(cache=True, parallel=True)
+def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressibility):
+    """CSR arrays (indptr, columns, values) of the matrix sum_j w_ij (p_i - p_j) described above.
+
+    `compressibility` is added to every diagonal as a fraction of that row's own diagonal.
+    """
+    counts = _row_counts(position, offsets, indices, m, dirichlet, re)
+    indptr = np.zeros(m + 1, np.int64)
+    indptr[1:] = np.cumsum(counts)
+    columns = np.empty(indptr[m], np.int32)
+    values = np.empty(indptr[m])
+    for i in prange(m):
+        start = indptr[i]
+        columns[start] = i
+        if dirichlet[i]:
+            values[start] = 1.0
+            continue
+        diagonal = 0.0
+        fill = start + 1
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if j >= m:
+                continue
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            r2 = dx * dx + dy * dy
+            if r2 >= re * re:  # the same test as _row_counts, so the counts match
+                continue
+            w = weight(kernel, math.sqrt(r2), re)
+            diagonal += w
+            if not dirichlet[j]:
+                columns[fill] = j
+                values[fill] = -w
+                fill += 1
+        values[start] = diagonal * (1.0 + compressibility)
+    return indptr, columns, values
+
+
+@njit(cache=True, parallel=True)
+def source_vector(n_star, div_star, dirichlet, m, n0, n0_laplacian, lam, density, dt, gamma):
+    """Right-hand side -(n0 lambda / 2D) s_i of the assembled system; zero on Dirichlet rows."""
+    b = np.zeros(m)
+    scale = -n0_laplacian * lam / (2.0 * DIM)
+    for i in prange(m):
+        if dirichlet[i]:
+            continue
+        s = (1.0 - gamma) * density / dt * div_star[i] - gamma * density / (dt * dt) * (n_star[i] - n0) / n0
+        b[i] = scale * s
+    return b
+
+
+def build_matrix(
+    position: np.ndarray,
+    offsets: np.ndarray,
+    indices: np.ndarray,
+    m: int,
+    dirichlet: np.ndarray,
+    kernel: int,
+    re: float,
+    compressibility: float = 0.0,
+) -> sp.csr_matrix:
+    """The SPD pressure matrix as a scipy CSR matrix with sorted column indices."""
+    indptr, columns, values = assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressibility)
+    matrix = sp.csr_matrix((values, columns, indptr), shape=(m, m))
+    matrix.has_sorted_indices = False
+    matrix.sort_indices()
+    return matrix
+
+
+@dataclass(frozen=True)
+class SolveStats:
+    iterations: int
+    residual: float  # final ||b - A p|| / ||b||
+    converged: bool
+    rebuilt: bool  # a new AMG hierarchy was set up for this solve
+    setup_seconds: float
+    solve_seconds: float
+
+
+class PressureSolver:
+    """CG preconditioned by a pyamg smoothed-aggregation hierarchy, warm-started by the caller.
+
+    The hierarchy is rebuilt every `reuse` solves; an older one is only a preconditioner, so the
+    answer still meets the tolerance, just in more iterations. A solve that fails with an old
+    hierarchy is retried once with a fresh one before it is reported as failed.
+    """
+
+    def __init__(self, tolerance: float, max_iterations: int, reuse: int = 1):
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+        self.reuse = reuse
+        self._preconditioner: spla.LinearOperator | None = None
+        self._age = 0
+
+    def _setup(self, matrix: sp.csr_matrix) -> None:
+        hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", max_coarse=200)
+        self._preconditioner = hierarchy.aspreconditioner(cycle="V")
+        self._age = 0
+
+    def solve(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, SolveStats]:
+        b_norm = float(np.linalg.norm(b))
+        if b_norm == 0.0:
+            return np.zeros_like(b), SolveStats(0, 0.0, True, False, 0.0, 0.0)
+        started = time.perf_counter()
+        rebuilt = False
+        if self._preconditioner is None or self._age >= self.reuse or self._preconditioner.shape != matrix.shape:
+            self._setup(matrix)
+            rebuilt = True
+        setup_seconds = time.perf_counter() - started
+        x, iterations, residual = self._cg(matrix, b, x0, b_norm)
+        if residual > self.tolerance and not rebuilt:
+            self._setup(matrix)
+            rebuilt = True
+            x, more, residual = self._cg(matrix, b, x, b_norm)
+            iterations += more
+        self._age += 1
+        total = time.perf_counter() - started
+        converged = bool(residual <= self.tolerance and np.all(np.isfinite(x)))
+        return x, SolveStats(iterations, residual, converged, rebuilt, setup_seconds, total - setup_seconds)
+
+    def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
+        count = [0]
+
+        def tick(_: np.ndarray) -> None:
+            count[0] += 1
+
+        x, _info = spla.cg(
+            matrix,
+            b,
+            x0=x0,
+            rtol=self.tolerance,
+            atol=0.0,
+            maxiter=self.max_iterations,
+            M=self._preconditioner,
+            callback=tick,
+        )
+        residual = float(np.linalg.norm(b - matrix @ x)) / b_norm
+        return x, count[0], residual

@@ -1,0 +1,127 @@
+"""Probe values from the particle state: wall and fluid pressure, free-surface elevation.
+
+Pressure probe (Pa): a kernel-weighted average of the pressures of the fluid and wall particles
+within `radius` of the probe point (fixed in the tank frame),
+
+    P = sum_j w(r_pj) p_j / sum_j w(r_pj),   w the non-singular weight of eq. 4 with r_e = radius,
+
+so a probe on a wall averages the wall particles on it and the fluid next to it, the way a
+transducer of finite face averages the load on it. Free-surface particles enter with their p = 0.
+With no fluid particle within the radius the probe is dry and reads 0.
+
+Elevation probe (m): the height, in tank coordinates, of the highest fluid particle within one
+spacing of the probe's x that has at least two fluid neighbours within 1.5 spacings, so that
+detached spray does not count as the free surface. 0 when no fluid is there.
+
+Both can be averaged in time over the last `time_window` seconds of per-step values.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from mps_cli.case import Case
+from mps_cli.motion import TankState, to_inertial, to_tank
+from mps_cli.operators import KERNELS, weight
+from mps_cli.particles import FLUID, Particles
+
+_NONSINGULAR = KERNELS["zhang-wan"]
+
+
+@dataclass(frozen=True)
+class ProbeSpec:
+    name: str
+    kind: str  # "pressure" | "elevation"
+    position: tuple[float, float]  # m, tank coordinates
+    radius: float  # m
+    time_window: float  # s
+
+    @property
+    def units(self) -> str:
+        return "Pa" if self.kind == "pressure" else "m"
+
+
+def probe_specs(case: Case) -> list[ProbeSpec]:
+    l0 = case.particles.spacing
+    return [ProbeSpec(p.name, p.kind, p.position, p.radius * l0, p.time_window) for p in case.probes]
+
+
+def pressure_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_active: int) -> float:
+    """Kernel-weighted pressure of fluid and wall particles around the probe point; 0 when dry."""
+    point = to_inertial(np.array([spec.position]), tank)[0]
+    d = particles.position[:n_active] - point
+    r = np.sqrt((d * d).sum(axis=1))
+    near = np.flatnonzero(r < spec.radius)
+    if near.size == 0 or not np.any(particles.kind[near] == FLUID):
+        return 0.0
+    w = np.array([weight(_NONSINGULAR, float(x), spec.radius) for x in r[near]])
+    total = w.sum()
+    return float((w * particles.pressure[near]).sum() / total) if total > 0.0 else 0.0
+
+
+def elevation_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_fluid: int, l0: float) -> float:
+    """Free-surface height at the probe's x: the highest connected fluid particle in a 2 l0 strip."""
+    local = to_tank(particles.position[:n_fluid], tank)
+    x = spec.position[0]
+    around = np.flatnonzero(np.abs(local[:, 0] - x) < 2.5 * l0)
+    if around.size == 0:
+        return 0.0
+    pts = local[around]
+    in_strip = np.abs(pts[:, 0] - x) < l0
+    best = 0.0
+    for k in np.flatnonzero(in_strip)[np.argsort(-pts[in_strip, 1])]:
+        d = np.hypot(pts[:, 0] - pts[k, 0], pts[:, 1] - pts[k, 1])
+        if np.count_nonzero(d < 1.5 * l0) - 1 >= 2:
+            best = float(pts[k, 1])
+            break
+    return best
+
+
+class ProbeRecorder:
+    """Evaluates every probe each step and yields samples at the case's probe interval.
+
+    A sample is the mean of the per-step values over the probe's time window ending now (the
+    instantaneous value when the window is 0).
+    """
+
+    def __init__(self, case: Case, n_fluid: int, n_active: int):
+        self.specs = probe_specs(case)
+        self.n_fluid = n_fluid
+        self.n_active = n_active
+        self.l0 = case.particles.spacing
+        self.interval = case.output.probe_interval
+        self._next = 0.0
+        self._history = {s.name: deque() for s in self.specs}
+
+    def values(self, particles: Particles, tank: TankState) -> dict[str, float]:
+        out = {}
+        for spec in self.specs:
+            if spec.kind == "pressure":
+                out[spec.name] = pressure_at(spec, particles, tank, self.n_active)
+            else:
+                out[spec.name] = elevation_at(spec, particles, tank, self.n_fluid, self.l0)
+        return out
+
+    def record(self, time: float, dt: float, particles: Particles, tank: TankState) -> dict[str, float] | None:
+        """Evaluate the probes for this step; return a sample when one is due, else None."""
+        if not self.specs:
+            return None
+        now = self.values(particles, tank)
+        for spec in self.specs:
+            history = self._history[spec.name]
+            history.append((time, now[spec.name]))
+            while history and history[0][0] < time - spec.time_window - 0.5 * dt:
+                history.popleft()
+        if time + 0.5 * dt < self._next:
+            return None
+        self._next = self._next + self.interval if self.interval > 0 else time
+        while self.interval > 0 and self._next <= time + 0.5 * dt:
+            self._next += self.interval
+        sample = {}
+        for spec in self.specs:
+            history = self._history[spec.name]
+            sample[spec.name] = now[spec.name] if spec.time_window <= 0 else float(np.mean([v for _, v in history]))
+        return sample

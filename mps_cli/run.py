@@ -1,0 +1,197 @@
+"""The time loop: steps, probes, frames, progress, and a clean stop on failure or interruption.
+
+`run_case` is the one function `mps run` calls. The file is written as the run goes; whatever
+happens, every frame already written stays, and the file's status says how the run ended.
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mps_cli.case import Case, case_to_toml
+from mps_cli.geometry import initial_particles, lattice_constants, particle_counts
+from mps_cli.probes import ProbeRecorder
+from mps_cli.solver import PHASES, SimulationError, Solver
+from mps_cli.store import ProbeInfo, RunWriter, check_writable
+
+
+@dataclass(frozen=True)
+class Progress:
+    time: float  # simulated s
+    end: float
+    steps: int
+    steps_per_second: float
+    eta_seconds: float
+
+
+@dataclass(frozen=True)
+class RunResult:
+    status: str  # completed | interrupted | diverged
+    message: str
+    steps: int
+    frames: int
+    simulated_time: float
+    wall_seconds: float
+    output: Path
+    phase_seconds: dict[str, float]  # summed wall time per phase, output included
+    mean_cg_iterations: float
+
+
+class Interrupted(Exception):
+    """Raised in the time loop by SIGTERM (Ctrl-C arrives as KeyboardInterrupt)."""
+
+
+@contextmanager
+def _sigterm_interrupts() -> Iterator[None]:
+    def handler(signum: int, frame: object) -> None:
+        raise Interrupted(f"signal {signum}")
+
+    try:
+        previous = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (e.g. a worker): leave signals alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def frame_state(solver: Solver, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+    p = solver.particles
+    available = {"position": p.position, "velocity": p.velocity, "pressure": p.pressure, "surface": p.surface}
+    return {name: available[name] for name in fields}
+
+
+def run_case(
+    case: Case,
+    output: str | Path,
+    *,
+    overwrite: bool = False,
+    progress: Callable[[Progress], None] | None = None,
+    progress_interval: float = 0.25,
+) -> RunResult:
+    """Run a case to `case.time.end`, streaming frames, probes and diagnostics to `output`."""
+    output = check_writable(output, overwrite)
+    particles = initial_particles(case)
+    constants = lattice_constants(
+        case.method.kernel, case.method.re_pnd, case.method.re_laplacian, case.particles.spacing
+    )
+    solver = Solver(case, particles, constants)
+    recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
+    counts = particle_counts(particles)
+    writer = RunWriter(
+        output,
+        case_toml=case_to_toml(case),
+        title=case.title,
+        kind=particles.kind,
+        probes=[ProbeInfo(s.name, s.kind, s.position, s.units) for s in recorder.specs],
+        fields=case.output.fields,
+        overwrite=overwrite,
+        attributes={
+            "n0": constants.n0,
+            "n0_laplacian": constants.n0_laplacian,
+            "lambda": constants.lam,
+            "spacing": case.particles.spacing,
+            "dt": case.dt,
+            **{f"count_{k}": v for k, v in counts.items()},
+        },
+    )
+    end = case.time.end
+    dt = case.dt
+    frame_interval = case.output.frame_interval
+    phase_seconds = dict.fromkeys((*PHASES, "probes", "output"), 0.0)
+    cg_total = 0
+    status, message = "completed", ""
+    started = time.perf_counter()
+    last_report = started
+    next_frame = frame_interval
+    writer.write_frame(0.0, solver.tank.pose, frame_state(solver, case.output.fields))
+    with _sigterm_interrupts():
+        try:
+            while solver.time < end - 0.5 * dt:
+                step_started = time.perf_counter()
+                stats = solver.step()
+                for phase, seconds in stats.seconds.items():
+                    phase_seconds[phase] += seconds
+                cg_total += stats.cg_iterations
+                clock = time.perf_counter()
+                sample = recorder.record(solver.time, dt, particles, solver.tank)
+                if sample is not None:
+                    writer.add_probe_sample(solver.time, sample)
+                phase_seconds["probes"] += time.perf_counter() - clock
+                clock = time.perf_counter()
+                writer.add_diagnostics(
+                    {
+                        "time": stats.time,
+                        "dt": stats.dt,
+                        "cg_iterations": stats.cg_iterations,
+                        "residual": stats.residual,
+                        "max_courant": stats.max_courant,
+                        "n_surface": stats.n_surface,
+                        "volume_ratio": stats.volume_ratio,
+                        "wall_seconds": clock - step_started,
+                    }
+                )
+                if solver.time >= next_frame - 0.5 * dt:
+                    writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
+                    next_frame += frame_interval
+                phase_seconds["output"] += time.perf_counter() - clock
+                if progress is not None and clock - last_report >= progress_interval:
+                    last_report = clock
+                    progress(_progress(solver, end, dt, started, clock))
+        except SimulationError as error:
+            status, message = "diverged", str(error)
+        except (KeyboardInterrupt, Interrupted) as error:
+            status = "interrupted"
+            message = f"interrupted by {'Ctrl-C' if isinstance(error, KeyboardInterrupt) else error} at t = {solver.time:.5f} s"
+        finally:
+            wall = time.perf_counter() - started
+            if status == "completed" and progress is not None:
+                progress(_progress(solver, end, dt, started, time.perf_counter()))
+            if status == "diverged":
+                # Keep the state that diverged: the last frame shows where it went wrong.
+                writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
+            writer.finish(status, message, {"wall_seconds": wall, "steps": solver.steps})
+    return RunResult(
+        status=status,
+        message=message,
+        steps=solver.steps,
+        frames=writer.frames_written,
+        simulated_time=solver.time,
+        wall_seconds=wall,
+        output=output,
+        phase_seconds=phase_seconds,
+        mean_cg_iterations=cg_total / max(solver.steps, 1),
+    )
+
+
+def _progress(solver: Solver, end: float, dt: float, started: float, now: float) -> Progress:
+    elapsed = max(now - started, 1e-9)
+    rate = solver.steps / elapsed
+    remaining = max(end - solver.time, 0.0) / dt
+    return Progress(solver.time, end, solver.steps, rate, remaining / rate if rate > 0 else float("inf"))
+
+
+def kernels_cached() -> bool:
+    """Whether every Numba kernel has a compiled copy in its cache, so a run starts at once."""
+    from numba.core.registry import CPUDispatcher
+
+    from mps_cli import neighbors, operators, ppe
+
+    for module in (neighbors, operators, ppe):
+        for value in vars(module).values():
+            if isinstance(value, CPUDispatcher) and value._cache is not None:
+                try:
+                    if not Path(value._cache._cache_file._index_path).exists():
+                        return False
+                except AttributeError:  # a Numba without this cache layout: assume compiling
+                    return False
+    return True
