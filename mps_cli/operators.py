@@ -41,38 +41,44 @@ def weight_scalar(kernel: int, r: float, re: float) -> float:
 
 
 @njit(cache=True, parallel=True)
-def number_density(position, offsets, indices, rows, kernel, re):
-    """n_i = sum_j w(r_ij), eq. 6."""
+def density_surface_divergence(position, velocity, offsets, indices, rows, kernel, re, n0):
+    """Three sums over the neighbours within r_e, in one pass over the neighbour list:
+
+    n_i = sum_j w(r_ij)                                        number density, eq. 6
+    F_i = D/n0 sum_j (r_i - r_j)/r_ij w(r_ij)                  surface vector, eq. 16
+    <div u>_i = D/n0 sum_j (u_j - u_i).(r_j - r_i)/r_ij^2 w(r_ij)   velocity divergence
+
+    F points out of the fluid at a free surface and vanishes inside a full, regular neighbourhood.
+    """
     n = np.zeros(rows)
+    f = np.zeros((rows, 2))
+    div = np.zeros(rows)
+    re2 = re * re
     for i in prange(rows):
         total = 0.0
-        for k in range(offsets[i], offsets[i + 1]):
-            j = indices[k]
-            r = math.hypot(position[j, 0] - position[i, 0], position[j, 1] - position[i, 1])
-            total += weight(kernel, r, re)
-        n[i] = total
-    return n
-
-
-@njit(cache=True, parallel=True)
-def surface_vector(position, offsets, indices, rows, kernel, re, n0):
-    """F_i = D/n0 sum_j (r_i - r_j)/r_ij w(r_ij), eq. 16: points out of the fluid at the surface."""
-    f = np.zeros((rows, 2))
-    for i in prange(rows):
         fx = 0.0
         fy = 0.0
+        d = 0.0
+        xi = position[i, 0]
+        yi = position[i, 1]
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
-            dx = position[i, 0] - position[j, 0]
-            dy = position[i, 1] - position[j, 1]
-            r = math.hypot(dx, dy)
-            if r < re and r > 0.0:
-                w = weight(kernel, r, re) / r
-                fx += dx * w
-                fy += dy * w
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
+            r2 = dx * dx + dy * dy
+            if r2 >= re2 or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            w = weight(kernel, r, re)
+            total += w
+            fx -= dx / r * w
+            fy -= dy / r * w
+            d += ((velocity[j, 0] - velocity[i, 0]) * dx + (velocity[j, 1] - velocity[i, 1]) * dy) / r2 * w
+        n[i] = total
         f[i, 0] = DIM / n0 * fx
         f[i, 1] = DIM / n0 * fy
-    return f
+        div[i] = DIM / n0 * d
+    return n, f, div
 
 
 @njit(cache=True, parallel=True)
@@ -90,24 +96,6 @@ def classify_surface(n, f, rows, test, n0, alpha, beta, beta_low):
         else:
             surface[i] = math.hypot(f[i, 0], f[i, 1]) > alpha
     return surface
-
-
-@njit(cache=True, parallel=True)
-def divergence(position, velocity, offsets, indices, rows, kernel, re, n0):
-    """<div u>_i = D/n0 sum_j (u_j - u_i).(r_j - r_i) / r_ij^2 w(r_ij)."""
-    div = np.zeros(rows)
-    for i in prange(rows):
-        total = 0.0
-        for k in range(offsets[i], offsets[i + 1]):
-            j = indices[k]
-            dx = position[j, 0] - position[i, 0]
-            dy = position[j, 1] - position[i, 1]
-            r2 = dx * dx + dy * dy
-            if r2 > 0.0:
-                w = weight(kernel, math.sqrt(r2), re)
-                total += ((velocity[j, 0] - velocity[i, 0]) * dx + (velocity[j, 1] - velocity[i, 1]) * dy) / r2 * w
-        div[i] = DIM / n0 * total
-    return div
 
 
 @njit(cache=True, parallel=True)
@@ -168,10 +156,7 @@ def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
             r2 = dx * dx + dy * dy
             if r2 > 0.0 and r2 < re * re:
                 w = weight(kernel, math.sqrt(r2), re)
-                if form == 0:
-                    c = (p[j] + p[i]) / r2 * w
-                else:
-                    c = (p[j] - base) / r2 * w
+                c = (p[j] + p[i]) / r2 * w if form == 0 else (p[j] - base) / r2 * w
                 gx += c * dx
                 gy += c * dy
         grad[i, 0] = DIM / n0 * gx

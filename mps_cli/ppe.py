@@ -83,6 +83,10 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressi
                 values[fill] = -w
                 fill += 1
         values[start] = diagonal * (1.0 + compressibility)
+        # Sorted columns let scipy and pyamg use the row as it is, without a copy.
+        order = np.argsort(columns[start:fill])
+        columns[start:fill] = columns[start:fill][order]
+        values[start:fill] = values[start:fill][order]
     return indptr, columns, values
 
 
@@ -111,9 +115,8 @@ def build_matrix(
 ) -> sp.csr_matrix:
     """The SPD pressure matrix as a scipy CSR matrix with sorted column indices."""
     indptr, columns, values = assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressibility)
-    matrix = sp.csr_matrix((values, columns, indptr), shape=(m, m))
-    matrix.has_sorted_indices = False
-    matrix.sort_indices()
+    matrix = sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
+    matrix.has_sorted_indices = True
     return matrix
 
 

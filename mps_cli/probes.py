@@ -93,7 +93,7 @@ class ProbeRecorder:
         self.n_active = n_active
         self.l0 = case.particles.spacing
         self.interval = case.output.probe_interval
-        self._next = 0.0
+        self._next = self.interval  # samples at t = k * interval, k >= 1 (every step if 0)
         self._history = {s.name: deque() for s in self.specs}
 
     def values(self, particles: Particles, tank: TankState) -> dict[str, float]:
@@ -117,7 +117,6 @@ class ProbeRecorder:
                 history.popleft()
         if time + 0.5 * dt < self._next:
             return None
-        self._next = self._next + self.interval if self.interval > 0 else time
         while self.interval > 0 and self._next <= time + 0.5 * dt:
             self._next += self.interval
         sample = {}

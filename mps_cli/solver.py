@@ -31,11 +31,9 @@ from mps_cli.operators import (
     SURFACE_TESTS,
     classify_surface,
     collision_guard,
-    divergence,
+    density_surface_divergence,
     gradient,
     laplacian_vector,
-    number_density,
-    surface_vector,
 )
 from mps_cli.particles import DUMMY, FLUID, WALL, Particles
 from mps_cli.ppe import PressureSolver, build_matrix, source_vector
@@ -202,13 +200,8 @@ class Solver:
         lap("explicit")
 
         # Number density, surface flags and velocity divergence at r* (eq. 6, 14-17).
-        n_star = number_density(pos, nl.offsets, nl.indices, m, s.kernel, s.re_pnd)
-        if s.surface_test == SURFACE_TESTS["vector"]:
-            f = surface_vector(pos, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0)
-        else:
-            f = np.zeros((m, 2))
+        n_star, f, div_star = density_surface_divergence(pos, vel, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0)
         surface = classify_surface(n_star, f, m, s.surface_test, c.n0, s.alpha, s.beta, s.beta_low)
-        div_star = divergence(pos, vel, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0)
         lap("density_surface")
 
         matrix = build_matrix(

@@ -1,0 +1,97 @@
+"""Geometry: the paper's particle counts, layers, n0 and lambda, and tank motion."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mps_cli import motion
+from mps_cli.case import load_case, parse_case
+from mps_cli.geometry import initial_particles, lattice_constants, particle_counts
+from mps_cli.particles import DUMMY, FLUID, WALL
+
+from .conftest import CASES
+
+
+def test_case1_has_the_papers_particle_counts():
+    particles = initial_particles(load_case(CASES / "case1.toml"))
+    counts = particle_counts(particles)
+    assert counts["fluid"] == 3980
+    assert counts["total"] == 5804
+    assert counts["wall"] == 600 and counts["dummy"] == 608 + 616
+
+
+def test_layers_sit_on_and_outside_the_boundary():
+    case = parse_case("")
+    p = initial_particles(case)
+    wall = p.body_position[p.kind == WALL]
+    on_boundary = (
+        np.isclose(wall[:, 0], 0) | np.isclose(wall[:, 0], 0.6) | np.isclose(wall[:, 1], 0) | np.isclose(wall[:, 1], 0.3)
+    )
+    assert on_boundary.all()
+    fluid = p.body_position[p.kind == FLUID]
+    assert fluid[:, 0].min() == pytest.approx(0.003) and fluid[:, 0].max() == pytest.approx(0.597)
+    assert fluid[:, 1].min() == pytest.approx(0.003) and fluid[:, 1].max() == pytest.approx(0.06)
+    dummy = p.body_position[p.kind == DUMMY]
+    assert dummy[:, 0].min() == pytest.approx(-0.006) and dummy[:, 1].max() == pytest.approx(0.306)
+    # Kinds are ordered fluid, wall, dummy: the solver relies on it.
+    assert np.all(np.diff(p.kind) >= 0)
+
+
+def test_open_tank_has_no_ceiling():
+    p = initial_particles(parse_case("[tank]\nclosed = false\n"))
+    wall = p.body_position[p.kind == WALL]
+    assert not np.any(np.isclose(wall[:, 1], 0.3) & (wall[:, 0] > 0.01) & (wall[:, 0] < 0.59))
+    # floor 201 + two sides of 100 points each above the floor
+    assert len(wall) == 201 + 2 * 100
+
+
+def test_dam_break_column_has_twenty_particles_across():
+    case = load_case(CASES / "dam_break.toml")
+    fluid = initial_particles(case).body_position
+    fluid = fluid[: particle_counts(initial_particles(case))["fluid"]]
+    assert len(np.unique(np.round(fluid[:, 0] / case.particles.spacing))) == 20
+    assert len(np.unique(np.round(fluid[:, 1] / case.particles.spacing))) == 40
+
+
+@pytest.mark.parametrize("kernel", ["zhang-wan", "koshizuka"])
+def test_n0_is_the_number_density_of_an_interior_particle(kernel):
+    l0 = 0.003
+    constants = lattice_constants(kernel, 2.1, 4.0, l0)
+    offsets = [(i, j) for i in range(-5, 6) for j in range(-5, 6) if (i, j) != (0, 0)]
+    r = np.array([math.hypot(i, j) * l0 for i, j in offsets])
+    re = 2.1 * l0
+    if kernel == "zhang-wan":
+        w = np.where(r < re, re / (0.85 * r + 0.15 * re) - 1, 0.0)
+    else:
+        w = np.where(r < re, re / r - 1, 0.0)
+    assert constants.n0 == pytest.approx(w.sum(), rel=1e-12)
+    # Within 2.1 l0 a square lattice has 4 neighbours at l0, 4 at sqrt(2) l0 and 4 at 2 l0.
+    assert np.count_nonzero(w) == 12
+    # lambda is a weighted mean of r^2 over the Laplacian support: between l0^2 and (4 l0)^2.
+    assert l0**2 < constants.lam < 16 * l0**2
+
+
+def test_sway_pose_and_velocity_agree():
+    case = parse_case("[motion]\nramp = 0.5\n")
+    for t in (0.1, 0.4, 0.9):
+        h = 1e-6
+        a, b = motion.tank_state(case, t - h), motion.tank_state(case, t + h)
+        assert motion.tank_state(case, t).vx == pytest.approx((b.x - a.x) / (2 * h), rel=1e-5, abs=1e-9)
+    assert motion.tank_state(case, 2.0).x == pytest.approx(0.06 * math.sin(2 * math.pi * 2.0 / 1.3))
+    assert motion.tank_state(case, 0.0).x == 0.0
+
+
+def test_roll_keeps_its_axis_fixed_and_velocity_is_rigid():
+    case = parse_case("[motion]\nkind = 'roll'\namplitude = 10.0\ncenter = [0.3, 0.1]\n")
+    axis = np.array([[0.3, 0.1]])
+    body = np.array([[0.0, 0.0], [0.6, 0.3]])
+    t, h = 0.37, 1e-6
+    state = motion.tank_state(case, t)
+    assert motion.to_inertial(axis, state) == pytest.approx(axis)
+    moved = (motion.to_inertial(body, motion.tank_state(case, t + h)) - motion.to_inertial(
+        body, motion.tank_state(case, t - h))) / (2 * h)
+    assert motion.rigid_velocity(motion.to_inertial(body, state), state) == pytest.approx(moved, rel=1e-5)
+    assert motion.to_tank(motion.to_inertial(body, state), state) == pytest.approx(body)

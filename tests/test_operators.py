@@ -1,0 +1,237 @@
+"""Operator identities on a lattice, and every Numba kernel against a plain NumPy O(N^2) reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mps_cli.geometry import lattice_constants
+from mps_cli.neighbors import brute_force_neighbors, find_neighbors
+from mps_cli.operators import (
+    KERNELS,
+    classify_surface,
+    collision_guard,
+    density_surface_divergence,
+    gradient,
+    laplacian_scalar,
+    laplacian_vector,
+    minimum_distance,
+)
+from mps_cli.ppe import assemble_csr, build_matrix, source_vector
+
+L0 = 0.01
+KERNEL_NAMES = list(KERNELS)
+
+
+def lattice(half: int = 8) -> tuple[np.ndarray, int]:
+    """A (2 half + 1)^2 square lattice; returns positions and the index of the centre particle."""
+    i, j = np.meshgrid(np.arange(-half, half + 1), np.arange(-half, half + 1))
+    pos = np.stack([i.ravel(), j.ravel()], axis=1).astype(float) * L0
+    centre = int(np.flatnonzero((i.ravel() == 0) & (j.ravel() == 0))[0])
+    return pos, centre
+
+
+def scattered(count: int = 250, seed: int = 3) -> np.ndarray:
+    """A jittered lattice with some close pairs: a hard case for every kernel."""
+    rng = np.random.default_rng(seed)
+    side = int(np.ceil(np.sqrt(count)))
+    i, j = np.meshgrid(np.arange(side), np.arange(side))
+    pos = np.stack([i.ravel(), j.ravel()], axis=1)[:count].astype(float) * L0
+    return pos + rng.uniform(-0.35, 0.35, pos.shape) * L0
+
+
+def ref_weight(kernel: str, r: np.ndarray, re: float) -> np.ndarray:
+    r = np.asarray(r, dtype=float)
+    with np.errstate(divide="ignore"):
+        w = re / (0.85 * r + 0.15 * re) - 1 if kernel == "zhang-wan" else re / np.maximum(r, 1e-6 * re) - 1
+    return np.where(r < re, w, 0.0)
+
+
+def pair_arrays(pos: np.ndarray):
+    d = pos[None, :, :] - pos[:, None, :]  # d[i, j] = r_j - r_i
+    r = np.sqrt((d**2).sum(axis=2))
+    return d, r
+
+
+# ---- identities on a regular lattice: exact for these fields ----
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_laplacian_of_a_quadratic_is_exact(kernel):
+    pos, c = lattice()
+    consts = lattice_constants(kernel, 2.1, 4.0, L0)
+    nl = find_neighbors(pos, len(pos), 4.0 * L0)
+    phi = 3.0 * pos[:, 0] ** 2 + pos[:, 1] ** 2 + 5.0 * pos[:, 0] - 2.0
+    lap = laplacian_scalar(pos, phi, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 4.0 * L0, consts.n0_laplacian, consts.lam)
+    assert lap[c] == pytest.approx(8.0, rel=1e-10)
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+@pytest.mark.parametrize("form", [0, 1])
+def test_gradient_of_a_linear_field_is_exact(kernel, form):
+    pos, c = lattice()
+    consts = lattice_constants(kernel, 2.1, 4.0, L0)
+    nl = find_neighbors(pos, len(pos), 4.0 * L0)
+    p = 1000.0 + 300.0 * pos[:, 0] - 700.0 * pos[:, 1]
+    grad = gradient(pos, p, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 2.1 * L0, consts.n0, form)
+    assert grad[c] == pytest.approx([300.0, -700.0], rel=1e-10)
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_divergence_of_a_linear_field_and_density_of_the_lattice(kernel):
+    pos, c = lattice()
+    consts = lattice_constants(kernel, 2.1, 4.0, L0)
+    nl = find_neighbors(pos, len(pos), 4.0 * L0)
+    u = np.stack([2.0 * pos[:, 0] + pos[:, 1], 0.5 * pos[:, 0] - 3.0 * pos[:, 1]], axis=1)
+    n, f, div = density_surface_divergence(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 2.1 * L0, consts.n0)
+    assert div[c] == pytest.approx(-1.0, rel=1e-10)
+    assert n[c] == pytest.approx(consts.n0, rel=1e-12)
+    assert np.hypot(*f[c]) < 1e-12
+
+
+def test_flat_surface_vector_separates_the_surface_row():
+    """DESIGN.md: with r_e = 2.1 l0 a flat lattice surface has |F| = 0.57 and n/n0 = 0.67."""
+    pos, _ = lattice()
+    pos = pos[pos[:, 1] <= 1e-12]  # fluid below y = 0: the top row is the surface
+    consts = lattice_constants("zhang-wan", 2.1, 4.0, L0)
+    nl = find_neighbors(pos, len(pos), 4.0 * L0)
+    n, f, _ = density_surface_divergence(pos, np.zeros_like(pos), nl.offsets, nl.indices, len(pos), 0, 2.1 * L0, consts.n0)
+    top = np.flatnonzero(np.isclose(pos[:, 1], 0) & np.isclose(pos[:, 0], 0))[0]
+    below = np.flatnonzero(np.isclose(pos[:, 1], -L0) & np.isclose(pos[:, 0], 0))[0]
+    assert np.hypot(*f[top]) == pytest.approx(0.57, abs=0.01)
+    assert n[top] / consts.n0 == pytest.approx(0.67, abs=0.01)
+    assert np.hypot(*f[below]) == pytest.approx(0.02, abs=0.01)
+    assert f[top][1] > 0  # F points out of the fluid
+    flags = classify_surface(n, f, len(pos), 0, consts.n0, 0.5, 0.97, 0.8)
+    assert flags[top] and not flags[below]
+
+
+# ---- kernels against plain NumPy references on a scattered set ----
+
+
+def test_neighbor_lists_match_brute_force():
+    pos = scattered()
+    rows = 180
+    nl = find_neighbors(pos, rows, 3.05 * L0)
+    reference = brute_force_neighbors(pos, rows, 3.05 * L0)
+    for i in range(rows):
+        assert set(nl.indices[nl.offsets[i] : nl.offsets[i + 1]].tolist()) == reference[i]
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_density_surface_divergence_match_reference(kernel):
+    pos = scattered()
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=pos.shape)
+    re, n0 = 2.1 * L0, 4.9
+    nl = find_neighbors(pos, len(pos), 4.0 * L0)
+    n, f, div = density_surface_divergence(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0)
+    d, r = pair_arrays(pos)
+    np.fill_diagonal(r, np.inf)
+    w = ref_weight(kernel, r, re)
+    assert n == pytest.approx(w.sum(axis=1), rel=1e-12)
+    f_ref = 2 / n0 * (-(d / r[:, :, None]) * w[:, :, None]).sum(axis=1)
+    assert f == pytest.approx(f_ref, rel=1e-10, abs=1e-12)
+    du = u[None, :, :] - u[:, None, :]
+    div_ref = 2 / n0 * ((du * d).sum(axis=2) / r**2 * w).sum(axis=1)
+    assert div == pytest.approx(div_ref, rel=1e-10)
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+@pytest.mark.parametrize("form", [0, 1])
+def test_gradient_matches_reference(kernel, form):
+    pos = scattered()
+    p = np.random.default_rng(7).uniform(0, 500, len(pos))
+    re, n0, rows = 2.1 * L0, 4.9, 200
+    nl = find_neighbors(pos, rows, 4.0 * L0)
+    grad = gradient(pos, p, nl.offsets, nl.indices, rows, KERNELS[kernel], re, n0, form)
+    d, r = pair_arrays(pos)
+    np.fill_diagonal(r, np.inf)
+    w = ref_weight(kernel, r, re)
+    if form == 0:
+        coeff = p[None, :] + p[:, None]
+    else:
+        p_min = np.array([min(p[i], p[w[i] > 0].min() if (w[i] > 0).any() else p[i]) for i in range(len(p))])
+        coeff = p[None, :] - p_min[:, None]
+    ref = 2 / n0 * ((coeff * w / r**2)[:, :, None] * d).sum(axis=1)
+    assert grad == pytest.approx(ref[:rows], rel=1e-10, abs=1e-9)
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_laplacians_match_reference(kernel):
+    pos = scattered()
+    rng = np.random.default_rng(11)
+    u = rng.normal(size=pos.shape)
+    re, n0, lam = 4.0 * L0, 24.5, 4.06 * L0**2
+    nl = find_neighbors(pos, len(pos), re)
+    d, r = pair_arrays(pos)
+    np.fill_diagonal(r, np.inf)
+    w = ref_weight(kernel, r, re)
+    ref = 4 / (n0 * lam) * ((u[None, :, :] - u[:, None, :]) * w[:, :, None]).sum(axis=1)
+    lap_u = laplacian_vector(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0, lam)
+    lap_x = laplacian_scalar(pos, u[:, 0].copy(), nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0, lam)
+    assert lap_u == pytest.approx(ref, rel=1e-10)
+    assert lap_x == pytest.approx(ref[:, 0], rel=1e-10)
+
+
+def test_collision_guard_matches_reference():
+    pos = scattered(seed=9)
+    rng = np.random.default_rng(13)
+    u = rng.normal(size=pos.shape)
+    kind = np.zeros(len(pos), dtype=np.int8)
+    kind[200:] = 1  # the last ones act as walls
+    rows, distance, e = len(pos), 0.6 * L0, 0.2
+    nl = find_neighbors(pos, rows, 2.0 * L0)
+    dv = collision_guard(pos, u, kind, nl.offsets, nl.indices, rows, distance, e, 0)
+    ref = np.zeros_like(u)
+    for i in range(rows):
+        if kind[i] != 0:
+            continue
+        for j in range(len(pos)):
+            r = np.linalg.norm(pos[j] - pos[i])
+            if j == i or r >= distance:
+                continue
+            unit = (pos[j] - pos[i]) / r
+            approach = (u[i] - u[j]) @ unit
+            if approach > 0:
+                ref[i] -= (0.5 if kind[j] == 0 else 1.0) * (1 + e) * approach * unit
+    assert dv == pytest.approx(ref, rel=1e-12, abs=1e-15)
+    assert np.abs(ref).sum() > 0  # the set does have close, approaching pairs
+    assert minimum_distance(pos, nl.offsets, nl.indices, rows) == pytest.approx(
+        min(np.linalg.norm(pos[i] - pos[j]) for i in range(rows) for j in range(len(pos)) if i != j)
+    )
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_ppe_matrix_matches_dense_reference_and_is_spd(kernel):
+    pos = scattered(180)
+    m = 150  # the last 30 particles play dummies: not unknowns
+    rng = np.random.default_rng(17)
+    dirichlet = rng.random(m) < 0.2
+    re = 4.0 * L0
+    nl = find_neighbors(pos, m, re)
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0).toarray()
+    _, r = pair_arrays(pos[:m])
+    np.fill_diagonal(r, np.inf)
+    w = ref_weight(kernel, r, re)
+    ref = np.diag(w.sum(axis=1)) - w * (~dirichlet)[None, :]
+    ref[dirichlet] = 0.0
+    ref[dirichlet, dirichlet] = 1.0
+    assert matrix == pytest.approx(ref, rel=1e-12)
+    assert np.allclose(matrix, matrix.T)
+    assert np.linalg.eigvalsh(matrix).min() > 0
+    indptr, columns, _ = assemble_csr(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0)
+    for i in range(m):
+        assert np.all(np.diff(columns[indptr[i] : indptr[i + 1]]) > 0)
+
+
+def test_source_vector_is_the_mixed_source_of_eq_14():
+    rng = np.random.default_rng(19)
+    m, n0, n0_lap, lam, rho, dt, gamma = 40, 4.9, 24.5, 4.06e-4, 1000.0, 1e-3, 0.01
+    n_star = n0 * (1 + 0.01 * rng.normal(size=m))
+    div = rng.normal(size=m)
+    dirichlet = rng.random(m) < 0.3
+    b = source_vector(n_star, div, dirichlet, m, n0, n0_lap, lam, rho, dt, gamma)
+    s = (1 - gamma) * rho / dt * div - gamma * rho / dt**2 * (n_star - n0) / n0
+    ref = np.where(dirichlet, 0.0, -n0_lap * lam / 4 * s)
+    assert b == pytest.approx(ref, rel=1e-12)
