@@ -91,9 +91,9 @@ class Method:
     gradient: str = _key("sum", "", "pressure gradient: (p_j + p_i), eq. 5, or (p_j - min p)", choices=("sum", "min"))
     gamma: float = _key(0.01, "", "weight of the density term in the mixed source, eq. 14", ge=0.0, le=1.0)
     surface: str = _key(
-        "vector", "", "free-surface test: |F| > alpha (eq. 16-17) or n* < beta n0", choices=("vector", "pnd")
+        "vector", "", "free-surface test: vector F of eq. 16-17, or n* < beta n0 (eq. 15)", choices=("vector", "pnd")
     )
-    alpha: float = _key(0.5, "", "threshold on |F| for the vector test", gt=0.0)
+    alpha: float = _key(0.5, "", "threshold on the length of F for the vector test", gt=0.0)
     beta: float = _key(0.97, "", "n*/n0 at or above which a particle is interior", gt=0.0, le=1.0)
     beta_low: float = _key(0.8, "", "n*/n0 below which a particle is surface (vector test)", gt=0.0, le=1.0)
     re_pnd: float = _key(2.1, "l0", "radius for number density, gradient, divergence, surface", ge=1.2, le=5.0)
@@ -106,7 +106,7 @@ class Method:
     )
     clamp_negative: bool = _key(True, "", "negative pressures are set to zero after the solve")
     collision_distance: float = _key(
-        0.5, "l0", "particles closer than this are pushed apart inelastically (0 = off)", ge=0.0, lt=1.0
+        0.8, "l0", "particles closer than this are pushed apart inelastically (0 = off)", ge=0.0, lt=1.0
     )
     collision_restitution: float = _key(0.2, "", "restitution of the collision guard", ge=0.0, le=1.0)
 
@@ -116,10 +116,10 @@ class Solver:
     tolerance: float = _key(1e-8, "", "relative residual at which CG stops", gt=0.0, lt=1.0)
     max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
     hierarchy_reuse: int = _key(
-        1, "steps", "steps one AMG hierarchy is reused as preconditioner (1 = rebuild each step)", ge=1
+        10, "steps", "steps one AMG hierarchy is reused as preconditioner (1 = rebuild each step)", ge=1
     )
     compressibility: float = _key(
-        0.0, "", "small diagonal term (in units of the mean diagonal) that keeps the matrix definite", ge=0.0, le=0.1
+        0.0, "", "fraction added to every PPE diagonal (quasi-compressibility; 0 = incompressible)", ge=0.0, le=0.1
     )
 
 
@@ -436,7 +436,8 @@ def check_consistency(case: Case) -> None:
         raise CaseError(f"method.beta_low = {case.method.beta_low!r} must be below method.beta = {case.method.beta!r}.")
     if case.method.re_laplacian < case.method.re_pnd:
         raise CaseError(
-            f"method.re_laplacian = {case.method.re_laplacian!r} must be at least method.re_pnd = {case.method.re_pnd!r}."
+            f"method.re_laplacian = {case.method.re_laplacian!r} must be at least "
+            f"method.re_pnd = {case.method.re_pnd!r}."
         )
     if case.motion.kind == "roll" and case.motion.amplitude >= 60.0:
         raise CaseError(f"motion.amplitude = {case.motion.amplitude!r} degrees of roll must be below 60.")

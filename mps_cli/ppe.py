@@ -49,10 +49,11 @@ def _row_counts(position, offsets, indices, m, dirichlet, re):
 
 
 @njit(cache=True, parallel=True)
-def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressibility):
+def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressibility, dirichlet_scale):
     """CSR arrays (indptr, columns, values) of the matrix sum_j w_ij (p_i - p_j) described above.
 
-    `compressibility` is added to every diagonal as a fraction of that row's own diagonal.
+    `compressibility` is added to every diagonal as a fraction of that row's own diagonal;
+    `dirichlet_scale` is the diagonal of a Dirichlet row (the equation is p_i = 0 whatever it is).
     """
     counts = _row_counts(position, offsets, indices, m, dirichlet, re)
     indptr = np.zeros(m + 1, np.int64)
@@ -63,7 +64,9 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressi
         start = indptr[i]
         columns[start] = i
         if dirichlet[i]:
-            values[start] = 1.0
+            # p_i = 0, scaled like the row it would be, so that an AMG hierarchy built before the
+            # particle reached the surface (or after it left) still fits this row's scale.
+            values[start] = dirichlet_scale
             continue
         diagonal = 0.0
         fill = start + 1
@@ -112,9 +115,12 @@ def build_matrix(
     kernel: int,
     re: float,
     compressibility: float = 0.0,
+    dirichlet_scale: float = 1.0,
 ) -> sp.csr_matrix:
     """The SPD pressure matrix as a scipy CSR matrix with sorted column indices."""
-    indptr, columns, values = assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressibility)
+    indptr, columns, values = assemble_csr(
+        position, offsets, indices, m, dirichlet, kernel, re, compressibility, dirichlet_scale
+    )
     matrix = sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
     matrix.has_sorted_indices = True
     return matrix

@@ -44,14 +44,14 @@ class RunResult:
     mean_cg_iterations: float
 
 
-class Interrupted(Exception):
+class TerminateSignal(Exception):  # noqa: N818 - a signal, not an error
     """Raised in the time loop by SIGTERM (Ctrl-C arrives as KeyboardInterrupt)."""
 
 
 @contextmanager
 def _sigterm_interrupts() -> Iterator[None]:
     def handler(signum: int, frame: object) -> None:
-        raise Interrupted(f"signal {signum}")
+        raise TerminateSignal(f"signal {signum}")
 
     try:
         previous = signal.signal(signal.SIGTERM, handler)
@@ -149,9 +149,10 @@ def run_case(
                     progress(_progress(solver, end, dt, started, clock))
         except SimulationError as error:
             status, message = "diverged", str(error)
-        except (KeyboardInterrupt, Interrupted) as error:
+        except (KeyboardInterrupt, TerminateSignal) as error:
             status = "interrupted"
-            message = f"interrupted by {'Ctrl-C' if isinstance(error, KeyboardInterrupt) else error} at t = {solver.time:.5f} s"
+            cause = "Ctrl-C" if isinstance(error, KeyboardInterrupt) else str(error)
+            message = f"interrupted by {cause} at t = {solver.time:.5f} s"
         finally:
             wall = time.perf_counter() - started
             if status == "completed" and progress is not None:

@@ -205,7 +205,15 @@ class Solver:
         lap("density_surface")
 
         matrix = build_matrix(
-            pos, nl.offsets, nl.indices, m, surface, s.kernel, s.re_laplacian, self.case.solver.compressibility
+            pos,
+            nl.offsets,
+            nl.indices,
+            m,
+            surface,
+            s.kernel,
+            s.re_laplacian,
+            self.case.solver.compressibility,
+            c.n0_laplacian,
         )
         b = source_vector(
             n_star, div_star, surface, m, c.n0, c.n0_laplacian, c.lam, self.case.fluid.density, dt, s.gamma

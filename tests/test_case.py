@@ -72,7 +72,10 @@ def test_wrong_keys_and_values_are_named(text, message):
         ("[[probes]]\nname = 'P1'\nposition = [0.7, 0.05]\n", r"probes\[0\]\.position = \[0\.7, 0\.05\] is outside"),
         ("[fluid]\ndepth = 0.06\nfill_ratio = 0.2\n", r"fluid\.depth and fluid\.fill_ratio are both given"),
         ("[fluid]\nblocks = [{ x = [0.0, 0.7], y = [0.0, 0.1] }]\n", r"fluid\.blocks\[0\] extends outside the tank"),
-        ("[[probes]]\nname = 'a'\nposition = [0.1, 0.0]\n[[probes]]\nname = 'a'\nposition = [0.2, 0.0]\n", "more than one"),
+        (
+            "[[probes]]\nname = 'a'\nposition = [0.1, 0.0]\n[[probes]]\nname = 'a'\nposition = [0.2, 0.0]\n",
+            "more than one",
+        ),
     ],
 )
 def test_impossible_geometry_is_refused(text, message):

@@ -28,7 +28,10 @@ def test_layers_sit_on_and_outside_the_boundary():
     p = initial_particles(case)
     wall = p.body_position[p.kind == WALL]
     on_boundary = (
-        np.isclose(wall[:, 0], 0) | np.isclose(wall[:, 0], 0.6) | np.isclose(wall[:, 1], 0) | np.isclose(wall[:, 1], 0.3)
+        np.isclose(wall[:, 0], 0)
+        | np.isclose(wall[:, 0], 0.6)
+        | np.isclose(wall[:, 1], 0)
+        | np.isclose(wall[:, 1], 0.3)
     )
     assert on_boundary.all()
     fluid = p.body_position[p.kind == FLUID]
@@ -91,7 +94,9 @@ def test_roll_keeps_its_axis_fixed_and_velocity_is_rigid():
     t, h = 0.37, 1e-6
     state = motion.tank_state(case, t)
     assert motion.to_inertial(axis, state) == pytest.approx(axis)
-    moved = (motion.to_inertial(body, motion.tank_state(case, t + h)) - motion.to_inertial(
-        body, motion.tank_state(case, t - h))) / (2 * h)
+    moved = (
+        motion.to_inertial(body, motion.tank_state(case, t + h))
+        - motion.to_inertial(body, motion.tank_state(case, t - h))
+    ) / (2 * h)
     assert motion.rigid_velocity(motion.to_inertial(body, state), state) == pytest.approx(moved, rel=1e-5)
     assert motion.to_tank(motion.to_inertial(body, state), state) == pytest.approx(body)

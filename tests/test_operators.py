@@ -62,7 +62,9 @@ def test_laplacian_of_a_quadratic_is_exact(kernel):
     consts = lattice_constants(kernel, 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
     phi = 3.0 * pos[:, 0] ** 2 + pos[:, 1] ** 2 + 5.0 * pos[:, 0] - 2.0
-    lap = laplacian_scalar(pos, phi, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 4.0 * L0, consts.n0_laplacian, consts.lam)
+    lap = laplacian_scalar(
+        pos, phi, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 4.0 * L0, consts.n0_laplacian, consts.lam
+    )
     assert lap[c] == pytest.approx(8.0, rel=1e-10)
 
 
@@ -83,7 +85,9 @@ def test_divergence_of_a_linear_field_and_density_of_the_lattice(kernel):
     consts = lattice_constants(kernel, 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
     u = np.stack([2.0 * pos[:, 0] + pos[:, 1], 0.5 * pos[:, 0] - 3.0 * pos[:, 1]], axis=1)
-    n, f, div = density_surface_divergence(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 2.1 * L0, consts.n0)
+    n, f, div = density_surface_divergence(
+        pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 2.1 * L0, consts.n0
+    )
     assert div[c] == pytest.approx(-1.0, rel=1e-10)
     assert n[c] == pytest.approx(consts.n0, rel=1e-12)
     assert np.hypot(*f[c]) < 1e-12
@@ -95,7 +99,9 @@ def test_flat_surface_vector_separates_the_surface_row():
     pos = pos[pos[:, 1] <= 1e-12]  # fluid below y = 0: the top row is the surface
     consts = lattice_constants("zhang-wan", 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
-    n, f, _ = density_surface_divergence(pos, np.zeros_like(pos), nl.offsets, nl.indices, len(pos), 0, 2.1 * L0, consts.n0)
+    n, f, _ = density_surface_divergence(
+        pos, np.zeros_like(pos), nl.offsets, nl.indices, len(pos), 0, 2.1 * L0, consts.n0
+    )
     top = np.flatnonzero(np.isclose(pos[:, 1], 0) & np.isclose(pos[:, 0], 0))[0]
     below = np.flatnonzero(np.isclose(pos[:, 1], -L0) & np.isclose(pos[:, 0], 0))[0]
     assert np.hypot(*f[top]) == pytest.approx(0.57, abs=0.01)
@@ -210,17 +216,17 @@ def test_ppe_matrix_matches_dense_reference_and_is_spd(kernel):
     dirichlet = rng.random(m) < 0.2
     re = 4.0 * L0
     nl = find_neighbors(pos, m, re)
-    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0).toarray()
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0, 7.0).toarray()
     _, r = pair_arrays(pos[:m])
     np.fill_diagonal(r, np.inf)
     w = ref_weight(kernel, r, re)
     ref = np.diag(w.sum(axis=1)) - w * (~dirichlet)[None, :]
     ref[dirichlet] = 0.0
-    ref[dirichlet, dirichlet] = 1.0
+    ref[dirichlet, dirichlet] = 7.0
     assert matrix == pytest.approx(ref, rel=1e-12)
     assert np.allclose(matrix, matrix.T)
     assert np.linalg.eigvalsh(matrix).min() > 0
-    indptr, columns, _ = assemble_csr(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0)
+    indptr, columns, _ = assemble_csr(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0, 1.0)
     for i in range(m):
         assert np.all(np.diff(columns[indptr[i] : indptr[i + 1]]) > 0)
 

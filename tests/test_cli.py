@@ -1,0 +1,78 @@
+"""The command line: a short smoke run of every case file, `mps check`, and bad input (exit 2)."""
+
+from __future__ import annotations
+
+import h5py
+import pytest
+from click.testing import CliRunner
+
+from mps_cli.case import load_case
+from mps_cli.cli import main
+
+from .conftest import CASES
+
+CASE_FILES = sorted(CASES.glob("*.toml"))
+
+
+def test_there_are_case_files():
+    names = {p.name for p in CASE_FILES}
+    assert {"case1.toml", "case2.toml", "hydrostatic.toml", "dam_break.toml"} <= names
+
+
+@pytest.mark.parametrize("path", CASE_FILES, ids=lambda p: p.name)
+def test_every_case_runs_a_few_steps(path, tmp_path):
+    case = load_case(path)
+    out = tmp_path / "smoke.h5"
+    result = CliRunner().invoke(main, ["run", str(path), "-o", str(out), "--end-time", repr(3 * case.dt), "-q"])
+    assert result.exit_code == 0, result.output
+    with h5py.File(out, "r") as f:
+        assert f.attrs["status"] == "completed"
+        assert f["diagnostics/time"].shape[0] == 3
+        for probe in case.probes:
+            assert f[f"probes/{probe.name}"].shape[0] == 3
+
+
+@pytest.mark.parametrize("path", CASE_FILES, ids=lambda p: p.name)
+def test_every_case_file_cites_its_source(path):
+    head = path.read_text().splitlines()[0]
+    assert head.startswith("#") and any(year in path.read_text() for year in ("1952", "2012", "1996"))
+
+
+def test_check_prints_counts_and_the_resolved_case():
+    result = CliRunner().invoke(main, ["check", str(CASES / "case1.toml"), "--set", "motion.period=1.7"])
+    assert result.exit_code == 0, result.output
+    assert "3980 fluid, 600 wall, 1224 dummy, 5804 in all" in result.output
+    assert "period = 1.7" in result.output
+    assert "collision_distance" in result.output  # defaults are filled in
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["check", "missing.toml"], "does not exist"),
+        (["check", str(CASES / "case1.toml"), "--set", "motion.perod=1"], "did you mean 'period'"),
+        (["check", str(CASES / "case1.toml"), "--set", "particles.spacing=0.007"], "not a whole number"),
+        (["run", str(CASES / "case1.toml"), "--set", "method.kernel=gaussian"], "method.kernel = 'gaussian'"),
+    ],
+)
+def test_bad_input_is_one_sentence_and_exit_2(args, message, tmp_path):
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 2
+    assert message in result.output
+    assert "Traceback" not in result.output
+    assert result.output.count("\n") <= 2
+
+
+def test_syntax_error_exit_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[motion\nperiod = 1\n")
+    result = CliRunner().invoke(main, ["run", str(bad)])
+    assert result.exit_code == 2
+    assert "bad.toml: TOML syntax error" in result.output and "line 1" in result.output
+
+
+def test_keys_lists_every_section():
+    result = CliRunner().invoke(main, ["keys"])
+    assert result.exit_code == 0
+    for key in ("tank.length", "method.gamma", "solver.tolerance", "probes[].radius", "output.fields"):
+        assert key in result.output
