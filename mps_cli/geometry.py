@@ -49,6 +49,12 @@ def lattice_constants(kernel: str, re_pnd: float, re_laplacian: float, l0: float
     )
 
 
+def case_constants(case: Case) -> LatticeConstants:
+    """n0 and lambda for the case's kernel, radii and spacing."""
+    m = case.method
+    return lattice_constants(m.kernel, m.re_pnd, m.re_laplacian, case.particles.spacing)
+
+
 def _rectangle_ring(x0: int, y0: int, x1: int, y1: int, closed: bool, top: int) -> list[tuple[int, int]]:
     """Lattice points on the outline of [x0, x1] x [y0, y1]; an open ring stops its sides at `top`."""
     points = [(x, y0) for x in range(x0, x1 + 1)]

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from mps_cli.case import Case, case_to_toml
-from mps_cli.geometry import initial_particles, lattice_constants, particle_counts
+from mps_cli.geometry import case_constants, initial_particles, particle_counts
 from mps_cli.probes import ProbeRecorder
 from mps_cli.solver import PHASES, SimulationError, Solver
 from mps_cli.store import ProbeInfo, RunWriter, check_writable
@@ -70,6 +70,11 @@ def frame_state(solver: Solver, fields: tuple[str, ...]) -> dict[str, np.ndarray
     return {name: available[name] for name in fields}
 
 
+def make_solver(case: Case) -> Solver:
+    """The solver at t = 0: initial particles and lattice constants of the case."""
+    return Solver(case, initial_particles(case), case_constants(case))
+
+
 def run_case(
     case: Case,
     output: str | Path,
@@ -80,11 +85,8 @@ def run_case(
 ) -> RunResult:
     """Run a case to `case.time.end`, streaming frames, probes and diagnostics to `output`."""
     output = check_writable(output, overwrite)
-    particles = initial_particles(case)
-    constants = lattice_constants(
-        case.method.kernel, case.method.re_pnd, case.method.re_laplacian, case.particles.spacing
-    )
-    solver = Solver(case, particles, constants)
+    solver = make_solver(case)
+    particles, constants = solver.particles, solver.constants
     recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
     counts = particle_counts(particles)
     writer = RunWriter(

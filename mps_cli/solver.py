@@ -18,12 +18,12 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mps_cli import motion
 from mps_cli.case import Case
-from mps_cli.geometry import LatticeConstants, lattice_constants
 from mps_cli.neighbors import NeighborList, find_neighbors
 from mps_cli.operators import (
     GRADIENTS,
@@ -36,6 +36,9 @@ from mps_cli.operators import (
     laplacian_vector,
 )
 from mps_cli.particles import DUMMY, FLUID, WALL, Particles
+
+if TYPE_CHECKING:
+    from mps_cli.geometry import LatticeConstants
 from mps_cli.ppe import PressureSolver, build_matrix, source_vector
 
 PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_solve", "correction")
@@ -110,13 +113,11 @@ def nearest_wall(particles: Particles) -> np.ndarray:
 class Solver:
     """Advances the particles of one case in time; `step()` does one step and returns its stats."""
 
-    def __init__(self, case: Case, particles: Particles, constants: LatticeConstants | None = None):
+    def __init__(self, case: Case, particles: Particles, constants: LatticeConstants):
         self.case = case
         self.particles = particles
         self.scalars = MethodScalars.from_case(case)
-        self.constants = constants or lattice_constants(
-            case.method.kernel, case.method.re_pnd, case.method.re_laplacian, case.particles.spacing
-        )
+        self.constants = constants
         kind = particles.kind
         self.n_fluid = int(np.count_nonzero(kind == FLUID))
         self.n_active = int(np.count_nonzero(kind != DUMMY))  # fluid and wall: the PPE unknowns

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from mps_cli.case import case_to_toml, load_case
-from mps_cli.geometry import initial_particles, particle_counts
+from mps_cli.geometry import particle_counts
 from mps_cli.probes import ProbeRecorder
-from mps_cli.run import frame_state
-from mps_cli.solver import PHASES, Solver
+from mps_cli.run import frame_state, make_solver
+from mps_cli.solver import PHASES
 from mps_cli.store import ProbeInfo, RunWriter
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -37,8 +37,8 @@ def main() -> None:
     args = parser.parse_args()
 
     case = load_case(args.case, args.overrides)
-    particles = initial_particles(case)
-    solver = Solver(case, particles)
+    solver = make_solver(case)
+    particles = solver.particles
     recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
     counts = particle_counts(particles)
     phases = (*PHASES, "probes", "output")

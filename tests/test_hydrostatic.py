@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from mps_cli.case import parse_case
-from mps_cli.geometry import initial_particles
 from mps_cli.probes import ProbeRecorder
-from mps_cli.solver import Solver
+from mps_cli.run import make_solver
 
 from .conftest import SMALL_TANK
 
@@ -19,8 +18,8 @@ END = 1.2
 @pytest.fixture(scope="module")
 def settled():
     case = parse_case(SMALL_TANK, [f"time.end={END}"])
-    particles = initial_particles(case)
-    solver = Solver(case, particles)
+    solver = make_solver(case)
+    particles = solver.particles
     recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
     bottom, level, holes, volume = [], [], [], []
     l0, depth = case.particles.spacing, case.still_depth
