@@ -108,7 +108,14 @@ class Method:
     collision_distance: float = _key(
         0.8, "l0", "particles closer than this are pushed apart inelastically (0 = off)", ge=0.0, lt=1.0
     )
-    collision_restitution: float = _key(0.2, "", "restitution of the collision guard", ge=0.0, le=1.0)
+    collision_restitution: float = _key(0.2, "", "restitution of the collision guards", ge=0.0, le=1.0)
+    wall_guard: float = _key(
+        0.5,
+        "l0",
+        "fluid closer than this to a wall line is put back, its outward velocity reflected (0 = off)",
+        ge=0.0,
+        lt=1.0,
+    )
 
 
 @dataclass(frozen=True)

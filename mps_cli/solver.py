@@ -132,6 +132,7 @@ class Solver:
         self.ppe = PressureSolver(case.solver.tolerance, case.solver.max_iterations, case.solver.hierarchy_reuse)
         self.neighbors: NeighborList | None = None
         self._bounds = self._tank_bounds()
+        self.wall_guard = case.method.wall_guard * case.particles.spacing
         self._place_tank(0.0)
 
     # ---- helpers ----
@@ -247,6 +248,8 @@ class Solver:
             )
         vel[:nf] += dv
         pos[:nf] += dt * dv
+        if self.wall_guard > 0.0:
+            self._guard_walls()
         lap("correction")
 
         self.time += dt
@@ -266,6 +269,38 @@ class Solver:
             hierarchy_rebuilt=stats.rebuilt,
             seconds=seconds,
         )
+
+    def _guard_walls(self) -> None:
+        """Keep fluid particles off the wall lines of the (rectangular) tank.
+
+        The pair collision guard cannot stop a particle that falls straight into the gap between
+        two wall particles: it approaches neither of them along their line of centres. Any fluid
+        particle closer than `wall_guard` to a wall line (tank frame) is put back at that distance
+        and the outward part of its velocity relative to the tank is reversed with the collision
+        restitution.
+        """
+        nf, g = self.n_fluid, self.wall_guard
+        p, tank, state = self.particles, self.case.tank, self.tank
+        local = motion.to_tank(p.position[:nf], state)
+        low = np.array([g, g])
+        high = np.array([tank.length - g, tank.height - g if tank.closed else np.inf])
+        outside = np.any((local < low) | (local > high), axis=1)
+        if not outside.any():
+            return
+        index = np.flatnonzero(outside)
+        b = local[index]
+        wall_velocity = motion.rigid_velocity(p.position[index], state)
+        cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)
+        rotate_in = np.array([[cos_a, sin_a], [-sin_a, cos_a]])  # inertial -> tank axes
+        relative = (p.velocity[index] - wall_velocity) @ rotate_in.T
+        e = self.case.method.collision_restitution
+        for axis in (0, 1):
+            below, above = b[:, axis] < low[axis], b[:, axis] > high[axis]
+            relative[below & (relative[:, axis] < 0), axis] *= -e
+            relative[above & (relative[:, axis] > 0), axis] *= -e
+        b = np.clip(b, low, high)
+        p.position[index] = motion.to_inertial(b, state)
+        p.velocity[index] = wall_velocity + relative @ rotate_in
 
     def _check_state(self) -> None:
         nf = self.n_fluid

@@ -1,0 +1,79 @@
+"""Solver pieces that are not operators: wall guard, dummy pressure, tank placement."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mps_cli import motion
+from mps_cli.case import parse_case
+from mps_cli.particles import DUMMY, WALL
+from mps_cli.run import make_solver
+
+L0 = 0.003
+
+
+@pytest.mark.parametrize("kind", ["sway", "roll"])
+def test_wall_guard_puts_a_particle_back_and_reflects_it(kind):
+    amplitude = 5.0 if kind == "roll" else 0.05  # degrees or m
+    case = parse_case(f"[motion]\nkind = '{kind}'\namplitude = {amplitude}\nperiod = 1.0\n")
+    solver = make_solver(case)
+    state = solver._place_tank(0.3)
+    p = solver.particles
+    p.position[: solver.n_fluid] = motion.to_inertial(p.body_position[: solver.n_fluid], state)
+    # Particle 0 sits in the floor, between two wall particles, falling at 1 m/s relative to the tank.
+    p.position[0] = motion.to_inertial(np.array([[0.3015, -0.1 * L0]]), state)[0]
+    wall_velocity = motion.rigid_velocity(p.position[:1], state)[0]
+    cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)
+    down = np.array([sin_a, -cos_a])  # tank -y in the inertial frame
+    p.velocity[0] = wall_velocity + 1.0 * down + 0.2 * np.array([cos_a, sin_a])
+    before = p.position[1:].copy()
+    solver._guard_walls()
+    local = motion.to_tank(p.position[:1], state)[0]
+    assert local[1] == pytest.approx(0.5 * L0)
+    assert local[0] == pytest.approx(0.3015)
+    relative = p.velocity[0] - wall_velocity
+    e = case.method.collision_restitution
+    assert relative @ -down == pytest.approx(e * 1.0)  # now moving up, slowed by the restitution
+    assert relative @ np.array([cos_a, sin_a]) == pytest.approx(0.2)  # tangential part kept
+    assert np.array_equal(p.position[1:], before)  # nobody else moved
+
+
+def test_dummy_pressure_choices():
+    for choice, expect in (("zero", 0.0), ("wall", 500.0)):
+        case = parse_case(f"[method]\ndummy_pressure = '{choice}'\n[motion]\nkind = 'none'\n")
+        solver = make_solver(case)
+        p = solver.particles
+        p.pressure[p.kind == WALL] = 500.0
+        solver._dummy_pressure()
+        assert np.all(p.pressure[p.kind == DUMMY] == expect)
+    case = parse_case("[method]\ndummy_pressure = 'hydrostatic'\n[motion]\nkind = 'none'\n")
+    solver = make_solver(case)
+    p = solver.particles
+    p.pressure[p.kind == WALL] = 500.0
+    solver._dummy_pressure()
+    dummies = np.flatnonzero(p.kind == DUMMY)
+    below_floor = dummies[
+        np.isclose(p.body_position[dummies, 1], -2 * L0) & (np.abs(p.body_position[dummies, 0] - 0.3) < 0.1)
+    ]
+    assert p.pressure[below_floor] == pytest.approx(500.0 + 1000 * 9.81 * 2 * L0)
+
+
+def test_walls_and_dummies_ride_with_the_tank():
+    case = parse_case("[motion]\nkind = 'heave'\namplitude = 0.01\nperiod = 0.5\n")
+    solver = make_solver(case)
+    state = solver._place_tank(0.2)
+    p = solver.particles
+    rigid = p.kind != 0
+    assert p.position[rigid] == pytest.approx(p.body_position[rigid] + [0.0, state.y])
+    assert p.velocity[rigid] == pytest.approx(np.tile([0.0, state.vy], (int(rigid.sum()), 1)))
+
+
+def test_one_step_keeps_still_water_still():
+    solver = make_solver(parse_case("[motion]\nkind = 'none'\n"))
+    stats = solver.step()
+    assert stats.max_courant < 0.01
+    assert stats.residual <= 1e-8
+    assert stats.n_surface == 199  # the top row, one particle per column
