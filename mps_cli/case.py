@@ -109,6 +109,9 @@ class Method:
         0.8, "l0", "particles closer than this are pushed apart inelastically (0 = off)", ge=0.0, lt=1.0
     )
     collision_restitution: float = _key(0.2, "", "restitution of the collision guards", ge=0.0, le=1.0)
+    sound_speed: float = _key(
+        50.0, "m/s", "quasi-compressibility of the PPE: the fluid's sound speed (0 = incompressible)", ge=0.0
+    )
     wall_guard: float = _key(
         0.5,
         "l0",
@@ -124,9 +127,6 @@ class Solver:
     max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
     hierarchy_reuse: int = _key(
         10, "steps", "steps one AMG hierarchy is reused as preconditioner (1 = rebuild each step)", ge=1
-    )
-    compressibility: float = _key(
-        0.0, "", "fraction added to every PPE diagonal (quasi-compressibility; 0 = incompressible)", ge=0.0, le=0.1
     )
 
 
@@ -276,7 +276,7 @@ def apply_override(raw: dict[str, Any], override: str) -> None:
         matches[0][parts[2]] = value
         return
     if parts[0] not in TOP_LEVEL_KEYS:
-        raise CaseError(f"--set key {key!r} is not a case key{_suggest(parts[0], TOP_LEVEL_KEYS)}.")
+        raise CaseError(f"--set key {key!r} is not a case key{_suggest(parts[0], TOP_LEVEL_KEYS)}")
     if parts[0] == "title":
         if len(parts) != 1:
             raise CaseError(f"--set key {key!r}: title has no sub-keys.")
@@ -296,14 +296,14 @@ def _first_key(section: str) -> str:
 
 def _suggest(name: str, choices: Any) -> str:
     close = difflib.get_close_matches(name, list(choices), n=1, cutoff=0.5)
-    return f"; did you mean {close[0]!r}?" if close else f"; valid keys are {', '.join(choices)}"
+    return f"; did you mean {close[0]!r}?" if close else f"; valid keys are {', '.join(choices)}."
 
 
 def case_from_dict(raw: dict[str, Any]) -> Case:
     """Validate a raw TOML dictionary and build the frozen case; every error is a `CaseError`."""
     for name in raw:
         if name not in TOP_LEVEL_KEYS:
-            raise CaseError(f"unknown top-level key {name!r}{_suggest(name, TOP_LEVEL_KEYS)}.")
+            raise CaseError(f"unknown top-level key {name!r}{_suggest(name, TOP_LEVEL_KEYS)}")
     values: dict[str, Any] = {}
     if "title" in raw:
         values["title"] = _check_value(Case, _field(Case, "title"), raw["title"], "title")
@@ -330,7 +330,7 @@ def _build(cls: type, table: Any, where: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for name in table:
         if name not in fields:
-            raise CaseError(f"unknown key {where}.{name}{_suggest(name, fields)}.")
+            raise CaseError(f"unknown key {where}.{name}{_suggest(name, fields)}")
     values = {name: _check_value(cls, fields[name], value, f"{where}.{name}") for name, value in table.items()}
     return cls(**values)
 
@@ -370,10 +370,9 @@ def _check_value(cls: type, f: dataclasses.Field, value: Any, where: str) -> Any
             raise CaseError(f"{where} = {value!r} must be a string.")
         choices = rules.get("choices")
         if choices and value not in choices:
-            raise CaseError(
-                f"{where} = {value!r} is not allowed{_suggest(value, choices).replace('valid keys', 'choices')}"
-                f"; choose one of {', '.join(map(repr, choices))}."
-            )
+            close = difflib.get_close_matches(value, list(choices), n=1, cutoff=0.5)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise CaseError(f"{where} = {value!r} is not allowed; choose one of {', '.join(map(repr, choices))}{hint}.")
         return value
     if base == "tuple[float, float]":
         if (
@@ -455,6 +454,8 @@ def check_consistency(case: Case) -> None:
         where = f"probes[{i}]"
         if not probe.name or not all(c.isalnum() or c in "_-" for c in probe.name):
             raise CaseError(f"{where}.name = {probe.name!r} must be a non-empty name of letters, digits, _ and -.")
+        if probe.name == "time":
+            raise CaseError(f"{where}.name = 'time' is taken by the probe time axis; choose another name.")
         if names.count(probe.name) > 1:
             raise CaseError(f"{where}.name = {probe.name!r} is used by more than one probe.")
         x, y = probe.position

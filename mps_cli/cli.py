@@ -80,6 +80,9 @@ def run(
         result = run_case(case, out, overwrite=overwrite, progress=bar)
     except StoreError as error:
         raise InputError(str(error)) from None
+    except KeyboardInterrupt:  # before the time loop (compiling, setting up): nothing to keep
+        click.echo("\nInterrupted before the first step.", err=True)
+        sys.exit(EXIT_INTERRUPTED)
     if bar is not None:
         bar.close()
     say(
@@ -100,18 +103,17 @@ def run(
 @set_option
 def check(case_path: str, overrides: tuple[str, ...]) -> None:
     """Validate CASE, print the resolved case and the particle counts; run nothing."""
-    from mps_cli.geometry import initial_particles, lattice_constants, particle_counts
+    from mps_cli.geometry import case_constants, initial_particles, particle_counts
 
     case = _load(case_path, overrides)
     counts = particle_counts(initial_particles(case))
-    constants = lattice_constants(
-        case.method.kernel, case.method.re_pnd, case.method.re_laplacian, case.particles.spacing
-    )
+    constants = case_constants(case)
     steps = round(case.time.end / case.dt)
     frames = int(case.time.end / case.output.frame_interval + 1e-9) + 1
     click.echo(f"# {case_path}: valid")
     click.echo(
-        f"# particles: {counts['fluid']} fluid, {counts['wall']} wall, {counts['dummy']} dummy, {counts['total']} in all"
+        f"# particles: {counts['fluid']} fluid, {counts['wall']} wall, {counts['dummy']} dummy, "
+        f"{counts['total']} in all"
     )
     click.echo(
         f"# n0 = {constants.n0:.6f} (r_e = {case.method.re_pnd} l0), n0 = {constants.n0_laplacian:.6f} and "
@@ -170,6 +172,22 @@ def _clock(seconds: float) -> str:
     hours, rest = divmod(seconds, 3600)
     minutes, secs = divmod(rest, 60)
     return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes:02d}:{secs:02d}"
+
+
+# ---- post-processing commands (issue 4) ----
+from mps_cli.post.animate import animate_command  # noqa: E402
+from mps_cli.post.export import export_command  # noqa: E402
+from mps_cli.post.info import info_command  # noqa: E402
+from mps_cli.post.plot import plot_command, plot_sweep_command  # noqa: E402
+from mps_cli.post.sweep import sweep_command  # noqa: E402
+
+main.add_command(info_command)
+main.add_command(plot_command)
+main.add_command(plot_sweep_command)
+main.add_command(animate_command)
+main.add_command(export_command)
+main.add_command(sweep_command)
+# ---- end of post-processing commands ----
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -4,7 +4,7 @@ Unknowns are all fluid and wall particles, indices 0..m-1 (they come first in th
 so the system keeps its size from step to step and an AMG hierarchy can be reused. With the
 Laplacian of eq. 7 the equation lap p_i = s_i becomes, after multiplying by -n0 lambda / (2D),
 
-    sum_j w_ij (p_i - p_j) = -(n0 lambda / 2D) s_i,
+    sum_j w_ij (p_i - p_j) = -(n0 lambda / 2D) s_i      (+ kappa (p_i - p_i^n), quasi-compressibility),
 
     s_i = (1 - gamma) rho/dt <div u*>_i - gamma rho/dt^2 (n*_i - n0)/n0      (eq. 14).
 
@@ -49,11 +49,12 @@ def _row_counts(position, offsets, indices, m, dirichlet, re):
 
 
 @njit(cache=True, parallel=True)
-def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressibility, dirichlet_scale):
+def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale):
     """CSR arrays (indptr, columns, values) of the matrix sum_j w_ij (p_i - p_j) described above.
 
-    `compressibility` is added to every diagonal as a fraction of that row's own diagonal;
-    `dirichlet_scale` is the diagonal of a Dirichlet row (the equation is p_i = 0 whatever it is).
+    `kappa` is the quasi-compressible term added to the diagonal of every non-Dirichlet row (see
+    `compressibility_kappa`); `dirichlet_scale` is the diagonal of a Dirichlet row (the equation
+    is p_i = 0 whatever it is).
     """
     counts = _row_counts(position, offsets, indices, m, dirichlet, re)
     indptr = np.zeros(m + 1, np.int64)
@@ -85,7 +86,7 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressi
                 columns[fill] = j
                 values[fill] = -w
                 fill += 1
-        values[start] = diagonal * (1.0 + compressibility)
+        values[start] = diagonal + kappa
         # Sorted columns let scipy and pyamg use the row as it is, without a copy.
         order = np.argsort(columns[start:fill])
         columns[start:fill] = columns[start:fill][order]
@@ -94,16 +95,31 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, compressi
 
 
 @njit(cache=True, parallel=True)
-def source_vector(n_star, div_star, dirichlet, m, n0, n0_laplacian, lam, density, dt, gamma):
-    """Right-hand side -(n0 lambda / 2D) s_i of the assembled system; zero on Dirichlet rows."""
+def source_vector(n_star, div_star, p_previous, dirichlet, m, n0, n0_laplacian, lam, density, dt, gamma, kappa):
+    """Right-hand side -(n0 lambda / 2D) s_i + kappa p_i^n of the assembled system; 0 on Dirichlet rows."""
     b = np.zeros(m)
     scale = -n0_laplacian * lam / (2.0 * DIM)
     for i in prange(m):
         if dirichlet[i]:
             continue
         s = (1.0 - gamma) * density / dt * div_star[i] - gamma * density / (dt * dt) * (n_star[i] - n0) / n0
-        b[i] = scale * s
+        b[i] = scale * s + kappa * p_previous[i]
     return b
+
+
+def compressibility_kappa(sound_speed: float, n0_laplacian: float, lam: float, dt: float) -> float:
+    """The quasi-compressible term of the assembled system for a sound speed c (0 = incompressible).
+
+    A weakly compressible fluid, rho = rho0 (1 + p / (rho0 c^2)), turns the pressure equation into
+    lap p^{n+1} - (p^{n+1} - p^n) / (c^2 dt^2) = s (Tanaka & Masunaga 2010, J. Comput. Phys.
+    229:4279, the reference of eq. 14). Scaled like the assembled rows, the new terms are
+    kappa p_i^{n+1} on the diagonal and kappa p_i^n on the right, kappa = n0 lambda / (2D c^2 dt^2).
+    A still fluid (p^{n+1} = p^n) keeps its hydrostatic pressure; a pressure jump is spread over a
+    few steps instead of bouncing between two steps.
+    """
+    if sound_speed <= 0.0:
+        return 0.0
+    return n0_laplacian * lam / (2.0 * DIM * sound_speed**2 * dt**2)
 
 
 def build_matrix(
@@ -114,13 +130,11 @@ def build_matrix(
     dirichlet: np.ndarray,
     kernel: int,
     re: float,
-    compressibility: float = 0.0,
+    kappa: float = 0.0,
     dirichlet_scale: float = 1.0,
 ) -> sp.csr_matrix:
     """The SPD pressure matrix as a scipy CSR matrix with sorted column indices."""
-    indptr, columns, values = assemble_csr(
-        position, offsets, indices, m, dirichlet, kernel, re, compressibility, dirichlet_scale
-    )
+    indptr, columns, values = assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale)
     matrix = sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
     matrix.has_sorted_indices = True
     return matrix

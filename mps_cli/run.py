@@ -44,24 +44,31 @@ class RunResult:
     mean_cg_iterations: float
 
 
-class TerminateSignal(Exception):  # noqa: N818 - a signal, not an error
-    """Raised in the time loop by SIGTERM (Ctrl-C arrives as KeyboardInterrupt)."""
-
-
 @contextmanager
-def _sigterm_interrupts() -> Iterator[None]:
+def _stop_requests() -> Iterator[list[str]]:
+    """Turn Ctrl-C and SIGTERM into a request that the time loop honours between two steps.
+
+    An exception raised from a signal handler can land anywhere, inside Numba or h5py too; a flag
+    lets the step and the frame in progress finish, so the file closes cleanly. A second Ctrl-C
+    raises KeyboardInterrupt at once, for a user who does not want to wait for the step.
+    """
+    requests: list[str] = []
+
     def handler(signum: int, frame: object) -> None:
-        raise TerminateSignal(f"signal {signum}")
+        if requests and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        requests.append("Ctrl-C" if signum == signal.SIGINT else signal.Signals(signum).name)
 
     try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread (e.g. a worker): leave signals alone
-        yield
+        previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: leave signals alone (KeyboardInterrupt still ends the run)
+        yield requests
         return
     try:
-        yield
+        yield requests
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for s, old in previous.items():
+            signal.signal(s, old)
 
 
 def frame_state(solver: Solver, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
@@ -116,9 +123,14 @@ def run_case(
     last_report = started
     next_frame = frame_interval
     writer.write_frame(0.0, solver.tank.pose, frame_state(solver, case.output.fields))
-    with _sigterm_interrupts():
+    keep_final_state = False
+    with _stop_requests() as stop_requests:
         try:
             while solver.time < end - 0.5 * dt:
+                if stop_requests:
+                    status = "interrupted"
+                    message = f"interrupted by {stop_requests[0]} at t = {solver.time:.5f} s"
+                    break
                 step_started = time.perf_counter()
                 stats = solver.step()
                 for phase, seconds in stats.seconds.items():
@@ -151,16 +163,19 @@ def run_case(
                     progress(_progress(solver, end, dt, started, clock))
         except SimulationError as error:
             status, message = "diverged", str(error)
-        except (KeyboardInterrupt, TerminateSignal) as error:
+            keep_final_state = True  # the last frame shows where it went wrong
+        except KeyboardInterrupt:
             status = "interrupted"
-            cause = "Ctrl-C" if isinstance(error, KeyboardInterrupt) else str(error)
-            message = f"interrupted by {cause} at t = {solver.time:.5f} s"
+            message = f"interrupted by Ctrl-C at t = {solver.time:.5f} s"
+        except Exception as error:
+            # A bug, not the physics: record it in the file, keep the frames, and let it propagate.
+            status, message = "diverged", f"the run stopped on an internal error: {error!r}"
+            raise
         finally:
             wall = time.perf_counter() - started
             if status == "completed" and progress is not None:
                 progress(_progress(solver, end, dt, started, time.perf_counter()))
-            if status == "diverged":
-                # Keep the state that diverged: the last frame shows where it went wrong.
+            if keep_final_state:
                 writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
             writer.finish(status, message, {"wall_seconds": wall, "steps": solver.steps})
     return RunResult(

@@ -39,7 +39,7 @@ from mps_cli.particles import DUMMY, FLUID, WALL, Particles
 
 if TYPE_CHECKING:
     from mps_cli.geometry import LatticeConstants
-from mps_cli.ppe import PressureSolver, build_matrix, source_vector
+from mps_cli.ppe import PressureSolver, build_matrix, compressibility_kappa, source_vector
 
 PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_solve", "correction")
 
@@ -133,6 +133,7 @@ class Solver:
         self.neighbors: NeighborList | None = None
         self._bounds = self._tank_bounds()
         self.wall_guard = case.method.wall_guard * case.particles.spacing
+        self.kappa = compressibility_kappa(case.method.sound_speed, constants.n0_laplacian, constants.lam, self.dt)
         self._place_tank(0.0)
 
     # ---- helpers ----
@@ -214,11 +215,22 @@ class Solver:
             surface,
             s.kernel,
             s.re_laplacian,
-            self.case.solver.compressibility,
+            self.kappa,
             c.n0_laplacian,
         )
         b = source_vector(
-            n_star, div_star, surface, m, c.n0, c.n0_laplacian, c.lam, self.case.fluid.density, dt, s.gamma
+            n_star,
+            div_star,
+            p.pressure,
+            surface,
+            m,
+            c.n0,
+            c.n0_laplacian,
+            c.lam,
+            self.case.fluid.density,
+            dt,
+            s.gamma,
+            self.kappa,
         )
         x0 = np.where(surface, 0.0, p.pressure[:m])
         lap("ppe_assembly")

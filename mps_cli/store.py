@@ -91,7 +91,8 @@ class RunWriter:
         self.fields = tuple(fields)
         self.probes = tuple(probes)
         count = int(kind.shape[0])
-        self._file = h5py.File(self.path, "w", libver="latest")
+        # v110 objects: SWMR needs them, and HDF5 1.10-1.14 readers (ParaView, VTK) still read them.
+        self._file = h5py.File(self.path, "w", libver=("v110", "latest"))
         f = self._file
         f.attrs.update(
             {
@@ -117,7 +118,7 @@ class RunWriter:
             )
             dataset.attrs["units"] = units
             self._frame_sets[name] = dataset
-        probe_group = f.create_group("probes")
+        probe_group = f.create_group("probes", track_order=True)  # probes read back in the case's order
         self._probe_sets = {"time": probe_group.create_dataset("time", (0,), "f8", maxshape=(None,), chunks=(4096,))}
         for probe in self.probes:
             dataset = probe_group.create_dataset(probe.name, (0,), "f8", maxshape=(None,), chunks=(4096,))
@@ -250,7 +251,7 @@ def summarize(path: str | Path) -> RunSummary:
             if name == "time":
                 continue
             values = dataset[:]
-            peak = int(np.argmax(values)) if len(values) else None
+            peak = int(np.nanargmax(values)) if np.any(np.isfinite(values)) else None
             probes[name] = {
                 "kind": str(dataset.attrs["kind"]),
                 "units": str(dataset.attrs["units"]),
@@ -274,6 +275,7 @@ def summarize(path: str | Path) -> RunSummary:
             frames=int(f["frames/time"].shape[0]),
             steps=int(len(diag_time)),
             simulated_time=float(diag_time[-1]) if len(diag_time) else 0.0,
-            wall_seconds=float(f["diagnostics/wall_seconds"][:].sum()),
+            # The whole run's wall time once it has ended; the sum of the steps' while it runs.
+            wall_seconds=float(f.attrs.get("wall_seconds", f["diagnostics/wall_seconds"][:].sum())),
             probes=probes,
         )

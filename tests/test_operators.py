@@ -216,11 +216,11 @@ def test_ppe_matrix_matches_dense_reference_and_is_spd(kernel):
     dirichlet = rng.random(m) < 0.2
     re = 4.0 * L0
     nl = find_neighbors(pos, m, re)
-    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0, 7.0).toarray()
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 2.5, 7.0).toarray()
     _, r = pair_arrays(pos[:m])
     np.fill_diagonal(r, np.inf)
     w = ref_weight(kernel, r, re)
-    ref = np.diag(w.sum(axis=1)) - w * (~dirichlet)[None, :]
+    ref = np.diag(w.sum(axis=1) + 2.5) - w * (~dirichlet)[None, :]
     ref[dirichlet] = 0.0
     ref[dirichlet, dirichlet] = 7.0
     assert matrix == pytest.approx(ref, rel=1e-12)
@@ -237,7 +237,9 @@ def test_source_vector_is_the_mixed_source_of_eq_14():
     n_star = n0 * (1 + 0.01 * rng.normal(size=m))
     div = rng.normal(size=m)
     dirichlet = rng.random(m) < 0.3
-    b = source_vector(n_star, div, dirichlet, m, n0, n0_lap, lam, rho, dt, gamma)
+    p_old = rng.uniform(0, 100, m)
+    kappa = 3.0
+    b = source_vector(n_star, div, p_old, dirichlet, m, n0, n0_lap, lam, rho, dt, gamma, kappa)
     s = (1 - gamma) * rho / dt * div - gamma * rho / dt**2 * (n_star - n0) / n0
-    ref = np.where(dirichlet, 0.0, -n0_lap * lam / 4 * s)
+    ref = np.where(dirichlet, 0.0, -n0_lap * lam / 4 * s + kappa * p_old)
     assert b == pytest.approx(ref, rel=1e-12)

@@ -1,0 +1,154 @@
+"""Post-processing of run files: info, plots, animations, ParaView export and parameter sweeps.
+
+Every module here reads runs only through `mps_cli.store` (`open_run`, `summarize`); the readers
+they share live in this file. Nothing here imports Numba at module level, so that a sweep worker
+can set NUMBA_NUM_THREADS before the solver is first imported.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from mps_cli.case import CaseError
+from mps_cli.store import StoreError, open_run
+
+
+class PostError(ValueError):
+    """Bad input to a post-processing function; the message is one sentence for the user."""
+
+
+@contextmanager
+def user_errors() -> Iterator[None]:
+    """Turn the one-sentence errors of the store, the case loader and this package into exit status 2."""
+    # Imported here, not at the top: cli.py imports the post commands at its end, so a top-level
+    # import would be circular whenever a post module is imported first (as the tests do).
+    from mps_cli.cli import InputError
+
+    try:
+        yield
+    except (PostError, StoreError, CaseError) as error:
+        raise InputError(str(error)) from None
+
+
+@dataclass(frozen=True)
+class TankGeometry:
+    """What the drawings need from a run's resolved case."""
+
+    length: float  # m
+    height: float  # m
+    closed: bool
+    spacing: float  # m, l0
+    layers: int  # wall + dummy layers outside the inner boundary
+
+
+@dataclass
+class ProbeHistory:
+    name: str
+    kind: str  # pressure | elevation
+    units: str  # Pa | m
+    position: tuple[float, float]
+    time: np.ndarray  # s
+    values: np.ndarray
+
+
+def case_dict(f: h5py.File) -> dict[str, Any]:
+    """The resolved case stored in a run file, as a plain dictionary."""
+    try:
+        return tomllib.loads(str(f.attrs.get("case", "")))
+    except tomllib.TOMLDecodeError:
+        return {}
+
+
+def tank_geometry(f: h5py.File) -> TankGeometry:
+    raw = case_dict(f)
+    tank = raw.get("tank", {})
+    particles = raw.get("particles", {})
+    spacing = float(particles.get("spacing", f.attrs.get("spacing", 0.003)))
+    return TankGeometry(
+        length=float(tank.get("length", 0.6)),
+        height=float(tank.get("height", 0.3)),
+        closed=bool(tank.get("closed", True)),
+        spacing=spacing,
+        layers=int(particles.get("wall_layers", 1)) + int(particles.get("dummy_layers", 2)),
+    )
+
+
+def probe_order(f: h5py.File) -> list[str]:
+    """Probe names in the case's order (HDF5 lists a group's members by name)."""
+    stored = [name for name in f["probes"] if name != "time"]
+    listed = [p.get("name") for p in case_dict(f).get("probes", []) if isinstance(p, dict)]
+    return [n for n in listed if n in stored] + [n for n in stored if n not in listed]
+
+
+def read_probes(f: h5py.File) -> dict[str, ProbeHistory]:
+    """Every probe history of an open run file, in the file's order."""
+    time = f["probes/time"][:]
+    probes = {}
+    for name in probe_order(f):
+        dataset = f["probes"][name]
+        values = dataset[:]
+        count = min(len(values), len(time))  # a killed writer may leave one dataset a flush ahead
+        probes[name] = ProbeHistory(
+            name=name,
+            kind=str(dataset.attrs.get("kind", "pressure")),
+            units=str(dataset.attrs.get("units", "")),
+            position=tuple(float(v) for v in dataset.attrs.get("position", (0.0, 0.0))),
+            time=time[:count],
+            values=values[:count],
+        )
+    return probes
+
+
+def read_run_probes(path: str | Path) -> tuple[str, dict[str, ProbeHistory]]:
+    """Title and probe histories of a run file."""
+    with open_run(path) as f:
+        return str(f.attrs.get("title", "")), read_probes(f)
+
+
+def nearest_frame(times: np.ndarray, t: float) -> int:
+    """Index of the frame whose time is nearest `t`."""
+    if len(times) == 0:
+        raise PostError("the run file holds no particle frame.")
+    return int(np.argmin(np.abs(times - t)))
+
+
+def to_tank_frame(position: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Tank coordinates of inertial positions: b = R(-angle) (r - (x, y))."""
+    x, y, angle = (float(v) for v in pose)
+    c, s = math.cos(angle), math.sin(angle)
+    dx = position[:, 0] - x
+    dy = position[:, 1] - y
+    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+
+
+def to_inertial_frame(body: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """Inertial positions of tank-frame points: r = (x, y) + R(angle) b."""
+    x, y, angle = (float(v) for v in pose)
+    c, s = math.cos(angle), math.sin(angle)
+    return np.stack([x + c * body[:, 0] - s * body[:, 1], y + s * body[:, 0] + c * body[:, 1]], axis=1)
+
+
+def tank_outline(geometry: TankGeometry, pose: np.ndarray | None) -> np.ndarray:
+    """The inner tank boundary (where the wall particles sit) as a polyline; pose None = tank frame."""
+    length, height = geometry.length, geometry.height
+    if geometry.closed:
+        body = np.array([[0.0, 0.0], [length, 0.0], [length, height], [0.0, height], [0.0, 0.0]])
+    else:
+        body = np.array([[0.0, height], [0.0, 0.0], [length, 0.0], [length, height]])
+    return body if pose is None else to_inertial_frame(body, pose)
+
+
+def format_value(value: float, units: str) -> str:
+    """A probe value with its unit, pressures in kPa when that reads better."""
+    if units == "Pa" and abs(value) >= 1e3:
+        return f"{value / 1e3:.4g} kPa"
+    return f"{value:.4g} {units}".rstrip()

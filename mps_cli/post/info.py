@@ -1,0 +1,87 @@
+"""`mps info RUN.h5`: what a run file holds and how its run ended, as text or JSON."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import click
+
+from mps_cli.post import case_dict, format_value, probe_order, user_errors
+from mps_cli.store import open_run, summarize
+
+
+def run_info(path: str | Path) -> dict[str, Any]:
+    """Summary of a run file: title, status, counts, steps, times and per-probe peaks."""
+    summary = summarize(path)
+    info = dataclasses.asdict(summary)
+    with open_run(path) as f:
+        # The writer stores the run's own wall time (output included) once it ends; a killed run
+        # has only the per-step times that `summarize` adds up.
+        if "wall_seconds" in f.attrs:
+            info["wall_seconds"] = float(f.attrs["wall_seconds"])
+        end = case_dict(f).get("time", {}).get("end")
+        info["end_time"] = float(end) if isinstance(end, int | float) else None
+        info["dt"] = float(f.attrs["dt"]) if "dt" in f.attrs else None
+        info["created"] = str(f.attrs.get("created", ""))
+        info["finished"] = str(f.attrs.get("finished", ""))
+        info["probes"] = {name: info["probes"][name] for name in probe_order(f)}
+    return _finite(info)
+
+
+def _finite(value: Any) -> Any:
+    """NaN and infinities become None, so that the JSON output is valid JSON."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    return value
+
+
+def format_info(info: dict[str, Any]) -> str:
+    """The summary as the lines `mps info` prints."""
+    counts = info["counts"]
+    status = info["status"] + (f" ({info['message']})" if info["message"] else "")
+    if info["status"] == "running":  # the writer never recorded an end
+        status += " (no end recorded: the run is still going, or was killed; its frames are readable)"
+    end = f" of {info['end_time']:g} s" if info.get("end_time") else ""
+    lines = [
+        f"{info['path']}: {info['title']}",
+        f"  status     {status}",
+        f"  particles  {counts['fluid']} fluid, {counts['wall']} wall, {counts['dummy']} dummy, "
+        f"{counts['total']} in all",
+        f"  steps      {info['steps']}" + (f" (dt = {info['dt']:.4g} s)" if info.get("dt") else ""),
+        f"  simulated  {info['simulated_time']:.4f} s{end}, {info['frames']} frames",
+        f"  wall time  {info['wall_seconds']:.1f} s"
+        + (f" ({1e3 * info['wall_seconds'] / info['steps']:.2f} ms/step)" if info["steps"] else ""),
+        f"  version    mps-cli {info['version']}",
+    ]
+    if not info["probes"]:
+        lines.append("  probes     none")
+    for name, probe in info["probes"].items():
+        x, y = probe["position"]
+        where = f"x = {x:g} m" if probe["kind"] == "elevation" else f"({x:g}, {y:g}) m"
+        if probe["peak"] is None:
+            peak = "no samples"
+        else:
+            peak = f"peak {format_value(probe['peak'], probe['units'])} at t = {probe['peak_time']:.4f} s"
+        lines.append(f"  probe {name:<8s} {probe['kind']} at {where}: {peak}")
+    return "\n".join(lines)
+
+
+@click.command("info")
+@click.argument("run_path", metavar="RUN.h5", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON, for scripts.")
+def info_command(run_path: str, as_json: bool) -> None:
+    """Show what RUN.h5 holds: case title, status, counts, steps, times and probe peaks."""
+    with user_errors():
+        info = run_info(run_path)
+    if as_json:
+        click.echo(json.dumps(info, indent=2))
+    else:
+        click.echo(format_info(info))
