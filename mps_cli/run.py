@@ -18,7 +18,7 @@ import numpy as np
 from mps_cli.case import Case, case_to_toml
 from mps_cli.geometry import case_constants, initial_particles, particle_counts
 from mps_cli.probes import ProbeRecorder
-from mps_cli.solver import PHASES, SimulationError, Solver
+from mps_cli.solver import PHASES, SimulationError, Solver, StepStats
 from mps_cli.store import ProbeInfo, RunWriter, check_writable
 
 
@@ -75,6 +75,20 @@ def frame_state(solver: Solver, fields: tuple[str, ...]) -> dict[str, np.ndarray
     p = solver.particles
     available = {"position": p.position, "velocity": p.velocity, "pressure": p.pressure, "surface": p.surface}
     return {name: available[name] for name in fields}
+
+
+def diagnostics_row(stats: StepStats, wall_seconds: float) -> dict[str, float]:
+    """One row of /diagnostics from a step's statistics."""
+    return {
+        "time": stats.time,
+        "dt": stats.dt,
+        "cg_iterations": stats.cg_iterations,
+        "residual": stats.residual,
+        "max_courant": stats.max_courant,
+        "n_surface": stats.n_surface,
+        "volume_ratio": stats.volume_ratio,
+        "wall_seconds": wall_seconds,
+    }
 
 
 def make_solver(case: Case) -> Solver:
@@ -142,18 +156,7 @@ def run_case(
                     writer.add_probe_sample(solver.time, sample)
                 phase_seconds["probes"] += time.perf_counter() - clock
                 clock = time.perf_counter()
-                writer.add_diagnostics(
-                    {
-                        "time": stats.time,
-                        "dt": stats.dt,
-                        "cg_iterations": stats.cg_iterations,
-                        "residual": stats.residual,
-                        "max_courant": stats.max_courant,
-                        "n_surface": stats.n_surface,
-                        "volume_ratio": stats.volume_ratio,
-                        "wall_seconds": clock - step_started,
-                    }
-                )
+                writer.add_diagnostics(diagnostics_row(stats, clock - step_started))
                 if solver.time >= next_frame - 0.5 * dt:
                     writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
                     next_frame += frame_interval

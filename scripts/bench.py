@@ -21,7 +21,7 @@ import numpy as np
 from mps_cli.case import case_to_toml, load_case
 from mps_cli.geometry import particle_counts
 from mps_cli.probes import ProbeRecorder
-from mps_cli.run import frame_state, make_solver
+from mps_cli.run import diagnostics_row, frame_state, make_solver
 from mps_cli.solver import PHASES
 from mps_cli.store import ProbeInfo, RunWriter
 
@@ -64,18 +64,7 @@ def main() -> None:
                 writer.add_probe_sample(solver.time, sample)
             probe_seconds = time.perf_counter() - clock
             clock = time.perf_counter()
-            writer.add_diagnostics(
-                {
-                    "time": stats.time,
-                    "dt": stats.dt,
-                    "cg_iterations": stats.cg_iterations,
-                    "residual": stats.residual,
-                    "max_courant": stats.max_courant,
-                    "n_surface": stats.n_surface,
-                    "volume_ratio": stats.volume_ratio,
-                    "wall_seconds": clock - begin,
-                }
-            )
+            writer.add_diagnostics(diagnostics_row(stats, clock - begin))
             if solver.time >= next_frame - 0.5 * solver.dt:
                 writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
                 next_frame += case.output.frame_interval
