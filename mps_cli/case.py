@@ -123,6 +123,12 @@ class Method:
 
 @dataclass(frozen=True)
 class Solver:
+    engine: str = _key(
+        "numba",
+        "",
+        "CG and V-cycle in Numba with pyamg's prolongator, or scipy's CG with pyamg's V-cycle",
+        choices=("numba", "scipy"),
+    )
     tolerance: float = _key(1e-8, "", "relative residual at which CG stops", gt=0.0, lt=1.0)
     max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
     hierarchy_reuse: int = _key(

@@ -155,20 +155,22 @@ class PressureSolver:
 
     The hierarchy is rebuilt every `reuse` solves; an older one is only a preconditioner, so the
     answer still meets the tolerance, just in more iterations. A solve that fails with an old
-    hierarchy is retried once with a fresh one before it is reported as failed.
+    hierarchy is retried once with a fresh one before it is reported as failed. Subclasses choose
+    where the iterations run.
     """
 
     def __init__(self, tolerance: float, max_iterations: int, reuse: int = 1):
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.reuse = reuse
-        self._preconditioner: spla.LinearOperator | None = None
-        self._age = 0
+        self._age = reuse  # no hierarchy yet
+        self._shape: tuple[int, int] | None = None
 
     def _setup(self, matrix: sp.csr_matrix) -> None:
-        hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", max_coarse=200)
-        self._preconditioner = hierarchy.aspreconditioner(cycle="V")
-        self._age = 0
+        raise NotImplementedError
+
+    def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
+        raise NotImplementedError
 
     def solve(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, SolveStats]:
         b_norm = float(np.linalg.norm(b))
@@ -176,20 +178,28 @@ class PressureSolver:
             return np.zeros_like(b), SolveStats(0, 0.0, True, False, 0.0, 0.0)
         started = time.perf_counter()
         rebuilt = False
-        if self._preconditioner is None or self._age >= self.reuse or self._preconditioner.shape != matrix.shape:
+        if self._age >= self.reuse or self._shape != matrix.shape:
             self._setup(matrix)
-            rebuilt = True
+            self._age, self._shape, rebuilt = 0, matrix.shape, True
         setup_seconds = time.perf_counter() - started
         x, iterations, residual = self._cg(matrix, b, x0, b_norm)
         if residual > self.tolerance and not rebuilt:
             self._setup(matrix)
-            rebuilt = True
+            self._age, rebuilt = 0, True
             x, more, residual = self._cg(matrix, b, x, b_norm)
             iterations += more
         self._age += 1
         total = time.perf_counter() - started
         converged = bool(residual <= self.tolerance and np.all(np.isfinite(x)))
         return x, SolveStats(iterations, residual, converged, rebuilt, setup_seconds, total - setup_seconds)
+
+
+class PyamgCG(PressureSolver):
+    """scipy's CG with pyamg's own V-cycle as preconditioner (the reference implementation)."""
+
+    def _setup(self, matrix: sp.csr_matrix) -> None:
+        hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", max_coarse=200)
+        self._preconditioner = hierarchy.aspreconditioner(cycle="V")
 
     def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
         count = [0]
@@ -209,3 +219,138 @@ class PressureSolver:
         )
         residual = float(np.linalg.norm(b - matrix @ x)) / b_norm
         return x, count[0], residual
+
+
+class TwoLevelCG(PressureSolver):
+    """CG and a two-level V-cycle in Numba, with the prolongator of a pyamg smoothed-aggregation setup.
+
+    Preconditioner z = M r: a forward Gauss-Seidel sweep on A z = r from z = 0, the coarse
+    correction z += P Ac^-1 P^T (r - A z), a backward Gauss-Seidel sweep; symmetric, so CG applies.
+    P and the dense inverse of the coarse matrix Ac = P^T A P (a few hundred unknowns) come from
+    the setup and are reused for `reuse` solves, while the smoother always works on the current
+    matrix. Running the iterations in Numba removes the Python work per iteration that dominates
+    scipy's CG at this size.
+    """
+
+    def _setup(self, matrix: sp.csr_matrix) -> None:
+        hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", max_levels=2, max_coarse=10)
+        prolongator = hierarchy.levels[0].P.tocsr()
+        prolongator.sort_indices()
+        self._prolongator = prolongator
+        restriction = prolongator.T.tocsr()
+        restriction.sort_indices()
+        self._restriction = restriction
+        self._coarse_inverse = np.linalg.pinv(hierarchy.levels[1].A.toarray(), hermitian=True)
+
+    def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
+        P, R = self._prolongator, self._restriction
+        coarse_inverse = self._coarse_inverse
+        x, iterations, residual = two_level_pcg(
+            matrix.indptr,
+            matrix.indices,
+            matrix.data,
+            P.indptr,
+            P.indices,
+            P.data,
+            R.indptr,
+            R.indices,
+            R.data,
+            coarse_inverse,
+            b,
+            x0.astype(np.float64),
+            self.tolerance,
+            self.max_iterations,
+        )
+        return x, int(iterations), float(residual) / b_norm
+
+
+SOLVERS = {"numba": TwoLevelCG, "scipy": PyamgCG}
+"""`solver.engine`: where the CG iterations run."""
+
+
+@njit(cache=True, parallel=True)
+def _spmv(indptr, columns, values, x, out):
+    for i in prange(indptr.shape[0] - 1):
+        total = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            total += values[k] * x[columns[k]]
+        out[i] = total
+
+
+@njit(cache=True)
+def _gauss_seidel(indptr, columns, values, b, x, forward):
+    """One Gauss-Seidel sweep on A x = b in place, rows in increasing (forward) or decreasing order."""
+    n = indptr.shape[0] - 1
+    for step in range(n):
+        i = step if forward else n - 1 - step
+        total = b[i]
+        diagonal = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = columns[k]
+            if j == i:
+                diagonal = values[k]
+            else:
+                total -= values[k] * x[j]
+        x[i] = total / diagonal
+
+
+@njit(cache=True)
+def _precondition(indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, r, z, work):
+    """z = M r for the two-level V-cycle of `TwoLevelCG`."""
+    z[:] = 0.0
+    _gauss_seidel(indptr, columns, values, r, z, True)
+    _spmv(indptr, columns, values, z, work)
+    work[:] = r - work
+    nc = coarse_inverse.shape[0]
+    coarse_r = np.zeros(nc)
+    for c in range(nc):
+        total = 0.0
+        for k in range(r_ptr[c], r_ptr[c + 1]):
+            total += r_val[k] * work[r_col[k]]
+        coarse_r[c] = total
+    coarse_e = coarse_inverse @ coarse_r
+    for i in range(z.shape[0]):
+        total = 0.0
+        for k in range(p_ptr[i], p_ptr[i + 1]):
+            total += p_val[k] * coarse_e[p_col[k]]
+        z[i] += total
+    _gauss_seidel(indptr, columns, values, r, z, False)
+
+
+@njit(cache=True)
+def two_level_pcg(
+    indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, b, x0, tol, maxiter
+):
+    """Preconditioned CG from x0 until ||b - A x|| <= tol ||b||; returns x, iterations, ||b - A x||."""
+    n = b.shape[0]
+    x = x0.copy()
+    r = np.empty(n)
+    z = np.empty(n)
+    q = np.empty(n)
+    work = np.empty(n)
+    _spmv(indptr, columns, values, x, q)
+    r[:] = b - q
+    target = tol * math.sqrt(np.dot(b, b))
+    residual = math.sqrt(np.dot(r, r))
+    if residual <= target:
+        return x, 0, residual
+    _precondition(indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, r, z, work)
+    direction = z.copy()
+    rz = np.dot(r, z)
+    iterations = 0
+    while iterations < maxiter:
+        _spmv(indptr, columns, values, direction, q)
+        alpha = rz / np.dot(direction, q)
+        x += alpha * direction
+        r -= alpha * q
+        iterations += 1
+        residual = math.sqrt(np.dot(r, r))
+        if residual <= target or not math.isfinite(residual):
+            break
+        _precondition(indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, r, z, work)
+        rz_next = np.dot(r, z)
+        direction[:] = z + rz_next / rz * direction
+        rz = rz_next
+    # The recursive residual drifts from the true one in long runs: report the true one.
+    _spmv(indptr, columns, values, x, q)
+    return x, iterations, math.sqrt(np.dot(b - q, b - q))

@@ -39,7 +39,7 @@ from mps_cli.particles import DUMMY, FLUID, WALL, Particles
 
 if TYPE_CHECKING:
     from mps_cli.geometry import LatticeConstants
-from mps_cli.ppe import PressureSolver, build_matrix, compressibility_kappa, source_vector
+from mps_cli.ppe import SOLVERS, PressureSolver, build_matrix, compressibility_kappa, source_vector
 
 PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_solve", "correction")
 
@@ -129,7 +129,11 @@ class Solver:
         self.steps = 0
         self.dt = case.dt
         self.gravity = np.array([0.0, -case.fluid.gravity])
-        self.ppe = PressureSolver(case.solver.tolerance, case.solver.max_iterations, case.solver.hierarchy_reuse)
+        engine = SOLVERS[case.solver.engine]
+        solver_settings = case.solver
+        self.ppe: PressureSolver = engine(
+            solver_settings.tolerance, solver_settings.max_iterations, solver_settings.hierarchy_reuse
+        )
         self.neighbors: NeighborList | None = None
         self._bounds = self._tank_bounds()
         self.wall_guard = case.method.wall_guard * case.particles.spacing

@@ -243,3 +243,63 @@ def test_source_vector_is_the_mixed_source_of_eq_14():
     s = (1 - gamma) * rho / dt * div - gamma * rho / dt**2 * (n_star - n0) / n0
     ref = np.where(dirichlet, 0.0, -n0_lap * lam / 4 * s + kappa * p_old)
     assert b == pytest.approx(ref, rel=1e-12)
+
+
+@pytest.mark.parametrize("engine", ["numba", "scipy"])
+def test_pressure_solvers_meet_their_tolerance(engine):
+    import scipy.sparse.linalg as spla
+
+    from mps_cli.ppe import SOLVERS
+
+    pos = scattered(400)
+    m = 360
+    dirichlet = pos[:m, 1] > pos[:, 1].max() - 1.5 * L0  # the top rows are the free surface
+    nl = find_neighbors(pos, m, 4.0 * L0)
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, 4.0 * L0, 0.1, 24.5)
+    b = np.where(dirichlet, 0.0, np.random.default_rng(23).uniform(0.5, 1.5, m))
+    exact = spla.spsolve(matrix.tocsc(), b)
+    solver = SOLVERS[engine](1e-10, 200, reuse=3)
+    x = np.zeros(m)
+    for step in range(5):  # the third and fifth solves reuse an older setup
+        x, stats = solver.solve(matrix, b * (1 + 0.01 * step), x)
+        assert stats.converged and stats.residual <= 1e-10
+        assert stats.rebuilt == (step % 3 == 0)
+        assert x == pytest.approx(exact * (1 + 0.01 * step), rel=1e-7, abs=1e-9 * np.abs(exact).max())
+    assert stats.iterations < 30
+
+
+def test_two_level_preconditioner_is_symmetric():
+    from mps_cli.ppe import SOLVERS, _precondition
+
+    pos = scattered(300)
+    m = 260
+    dirichlet = pos[:m, 1] > pos[:, 1].max() - 1.5 * L0
+    nl = find_neighbors(pos, m, 4.0 * L0)
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, 4.0 * L0, 0.0, 24.5)
+    solver = SOLVERS["numba"](1e-8, 100)
+    solver._setup(matrix)
+    P, R = solver._prolongator, solver._restriction
+    columns = []
+    for k in range(m):
+        e = np.zeros(m)
+        e[k] = 1.0
+        z = np.empty(m)
+        _precondition(
+            matrix.indptr,
+            matrix.indices,
+            matrix.data,
+            P.indptr,
+            P.indices,
+            P.data,
+            R.indptr,
+            R.indices,
+            R.data,
+            solver._coarse_inverse,
+            e,
+            z,
+            np.empty(m),
+        )
+        columns.append(z)
+    M = np.array(columns).T
+    assert np.allclose(M, M.T, atol=1e-10 * np.abs(M).max())
+    assert np.linalg.eigvalsh(0.5 * (M + M.T)).min() > 0
