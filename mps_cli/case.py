@@ -110,7 +110,7 @@ class Method:
     )
     collision_restitution: float = _key(0.2, "", "restitution of the collision guards", ge=0.0, le=1.0)
     sound_speed: float = _key(
-        50.0, "m/s", "quasi-compressibility of the PPE: the fluid's sound speed (0 = incompressible)", ge=0.0
+        200.0, "m/s", "quasi-compressibility of the PPE: the fluid's sound speed (0 = incompressible)", ge=0.0
     )
     wall_guard: float = _key(
         0.5,
@@ -131,6 +131,9 @@ class Solver:
     )
     tolerance: float = _key(1e-8, "", "relative residual at which CG stops", gt=0.0, lt=1.0)
     max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
+    courant_limit: float = _key(
+        1.0, "", "a step in which a particle moves more than this many spacings stops the run as diverged", gt=0.0
+    )
     hierarchy_reuse: int = _key(
         10, "steps", "steps one AMG hierarchy is reused as preconditioner (1 = rebuild each step)", ge=1
     )

@@ -272,6 +272,13 @@ class Solver:
         self.steps += 1
         self._check_state()
         speed = np.sqrt((vel[:nf] ** 2).sum(axis=1))
+        courant = float(speed.max() * dt / self.case.particles.spacing) if nf else 0.0
+        if courant > self.case.solver.courant_limit:
+            i = int(np.argmax(speed))
+            raise SimulationError(
+                f"fluid particle {i} moves {speed[i]:.3g} m/s at t = {self.time:.5f} s, "
+                f"{courant:.2f} spacings per step (solver.courant_limit = {self.case.solver.courant_limit})"
+            )
         interior = ~surface[:nf]
         volume = float(n_star[:nf][interior].mean() / c.n0) if interior.any() else math.nan
         return StepStats(
@@ -279,7 +286,7 @@ class Solver:
             dt=dt,
             cg_iterations=stats.iterations,
             residual=stats.residual,
-            max_courant=float(speed.max() * dt / self.case.particles.spacing) if nf else 0.0,
+            max_courant=courant,
             n_surface=int(np.count_nonzero(surface[:nf])),
             volume_ratio=volume,
             hierarchy_rebuilt=stats.rebuilt,

@@ -126,6 +126,16 @@ def test_a_failed_solve_stops_with_status_1_and_keeps_frames(small_case_file, tm
         assert f["frames/time"].shape[0] >= 1
 
 
+def test_a_blow_up_stops_the_run(small_case_file, tmp_path):
+    out = tmp_path / "fast.h5"
+    # Any motion at all is "too fast" for this limit: the first step must stop the run.
+    args = ["run", str(small_case_file), "-o", str(out), "-q", "--set", "solver.courant_limit=1e-9"]
+    result = CliRunner().invoke(main, args)
+    assert result.exit_code == 1
+    assert "spacings per step" in result.output
+    assert summarize(out).status == "diverged"
+
+
 def test_an_existing_file_is_not_overwritten(small_case_file, tmp_path):
     out = tmp_path / "mine.h5"
     out.write_bytes(b"precious")
