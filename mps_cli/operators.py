@@ -49,10 +49,12 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
     <div u>_i = D/n0 sum_j (u_j - u_i).(r_j - r_i)/r_ij^2 w(r_ij)   velocity divergence
 
     F points out of the fluid at a free surface and vanishes inside a full, regular neighbourhood.
+    Also returns the number of neighbours within r_e (12 inside a square lattice with r_e = 2.1 l0).
     """
     n = np.zeros(rows)
     f = np.zeros((rows, 2))
     div = np.zeros(rows)
+    count = np.zeros(rows, np.int32)
     re2 = re * re
     for i in prange(rows):
         total = 0.0
@@ -70,6 +72,7 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
                 continue
             r = math.sqrt(r2)
             w = weight(kernel, r, re)
+            count[i] += 1
             total += w
             fx -= dx / r * w
             fy -= dy / r * w
@@ -78,16 +81,24 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
         f[i, 0] = DIM / n0 * fx
         f[i, 1] = DIM / n0 * fy
         div[i] = DIM / n0 * d
-    return n, f, div
+    return n, f, div, count
 
 
 @njit(cache=True, parallel=True)
-def classify_surface(n, f, rows, test, n0, alpha, beta, beta_low):
+def classify_surface(n, f, count, rows, test, n0, alpha, beta, beta_low, min_neighbors):
     """Free-surface flags. Vector test (eq. 15-17): n < beta_low n0 -> surface, n >= beta n0 ->
-    interior, in between surface when |F| > alpha. PND test (eq. 15): surface when n < beta n0."""
+    interior, in between surface when |F| > alpha. PND test (eq. 15): surface when n < beta n0.
+
+    With either test a particle with fewer than `min_neighbors` neighbours is surface: the
+    neighbour-number criterion of Tanaka & Masunaga (2010). A few particles squeezed together in a
+    splash can reach n0 by number density alone; solving them as interior gives a pressure island
+    whose spike throws the splash apart.
+    """
     surface = np.zeros(rows, np.bool_)
     for i in prange(rows):
-        if test == 1:
+        if count[i] < min_neighbors:
+            surface[i] = True
+        elif test == 1:
             surface[i] = n[i] < beta * n0
         elif n[i] < beta_low * n0:
             surface[i] = True

@@ -207,8 +207,12 @@ class Solver:
         lap("explicit")
 
         # Number density, surface flags and velocity divergence at r* (eq. 6, 14-17).
-        n_star, f, div_star = density_surface_divergence(pos, vel, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0)
-        surface = classify_surface(n_star, f, m, s.surface_test, c.n0, s.alpha, s.beta, s.beta_low)
+        n_star, f, div_star, count = density_surface_divergence(
+            pos, vel, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0
+        )
+        surface = classify_surface(
+            n_star, f, count, m, s.surface_test, c.n0, s.alpha, s.beta, s.beta_low, self.case.method.min_neighbors
+        )
         lap("density_surface")
 
         matrix = build_matrix(

@@ -85,9 +85,10 @@ def test_divergence_of_a_linear_field_and_density_of_the_lattice(kernel):
     consts = lattice_constants(kernel, 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
     u = np.stack([2.0 * pos[:, 0] + pos[:, 1], 0.5 * pos[:, 0] - 3.0 * pos[:, 1]], axis=1)
-    n, f, div = density_surface_divergence(
+    n, f, div, count = density_surface_divergence(
         pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 2.1 * L0, consts.n0
     )
+    assert count[c] == 12
     assert div[c] == pytest.approx(-1.0, rel=1e-10)
     assert n[c] == pytest.approx(consts.n0, rel=1e-12)
     assert np.hypot(*f[c]) < 1e-12
@@ -99,7 +100,7 @@ def test_flat_surface_vector_separates_the_surface_row():
     pos = pos[pos[:, 1] <= 1e-12]  # fluid below y = 0: the top row is the surface
     consts = lattice_constants("zhang-wan", 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
-    n, f, _ = density_surface_divergence(
+    n, f, _, count = density_surface_divergence(
         pos, np.zeros_like(pos), nl.offsets, nl.indices, len(pos), 0, 2.1 * L0, consts.n0
     )
     top = np.flatnonzero(np.isclose(pos[:, 1], 0) & np.isclose(pos[:, 0], 0))[0]
@@ -108,7 +109,8 @@ def test_flat_surface_vector_separates_the_surface_row():
     assert n[top] / consts.n0 == pytest.approx(0.67, abs=0.01)
     assert np.hypot(*f[below]) == pytest.approx(0.02, abs=0.01)
     assert f[top][1] > 0  # F points out of the fluid
-    flags = classify_surface(n, f, len(pos), 0, consts.n0, 0.5, 0.97, 0.8)
+    flags = classify_surface(n, f, count, len(pos), 0, consts.n0, 0.5, 0.97, 0.8, 6)
+    assert count[top] == 8 and count[below] == 11
     assert flags[top] and not flags[below]
 
 
@@ -131,11 +133,12 @@ def test_density_surface_divergence_match_reference(kernel):
     u = rng.normal(size=pos.shape)
     re, n0 = 2.1 * L0, 4.9
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
-    n, f, div = density_surface_divergence(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0)
+    n, f, div, count = density_surface_divergence(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0)
     d, r = pair_arrays(pos)
     np.fill_diagonal(r, np.inf)
     w = ref_weight(kernel, r, re)
     assert n == pytest.approx(w.sum(axis=1), rel=1e-12)
+    assert np.array_equal(count, (r < re).sum(axis=1))
     f_ref = 2 / n0 * (-(d / r[:, :, None]) * w[:, :, None]).sum(axis=1)
     assert f == pytest.approx(f_ref, rel=1e-10, abs=1e-12)
     du = u[None, :, :] - u[:, None, :]
