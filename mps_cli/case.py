@@ -97,7 +97,7 @@ class Method:
     beta: float = _key(0.97, "", "n*/n0 at or above which a particle is interior", gt=0.0, le=1.0)
     beta_low: float = _key(0.8, "", "n*/n0 below which a particle is surface (vector test)", gt=0.0, le=1.0)
     min_neighbors: int = _key(
-        6, "", "a particle with fewer neighbours within re_pnd is surface (12 inside the lattice; 0 = off)", ge=0
+        0, "", "a particle with fewer neighbours within re_pnd is surface (12 inside the lattice; 0 = off)", ge=0
     )
     re_pnd: float = _key(2.1, "l0", "radius for number density, gradient, divergence, surface", ge=1.2, le=5.0)
     re_laplacian: float = _key(4.0, "l0", "radius for the Laplacian (PPE and viscosity)", ge=1.2, le=6.0)
