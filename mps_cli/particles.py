@@ -37,13 +37,3 @@ class Particles:
 
     def count_of(self, kind: int) -> int:
         return int(np.count_nonzero(self.kind == kind))
-
-    def copy(self) -> Particles:
-        return Particles(
-            self.position.copy(),
-            self.velocity.copy(),
-            self.pressure.copy(),
-            self.kind.copy(),
-            self.surface.copy(),
-            self.body_position.copy(),
-        )
