@@ -138,7 +138,7 @@ class Solver:
         1.0, "", "a step in which a particle moves more than this many spacings stops the run as diverged", gt=0.0
     )
     hierarchy_reuse: int = _key(
-        10, "steps", "steps one AMG hierarchy is reused as preconditioner (1 = rebuild each step)", ge=1
+        50, "steps", "steps one AMG setup is reused by the preconditioner (1 = set up every step)", ge=1
     )
 
 
