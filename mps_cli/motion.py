@@ -29,6 +29,12 @@ class TankState:
     def pose(self) -> tuple[float, float, float]:
         return (self.x, self.y, self.angle)
 
+    @classmethod
+    def at_pose(cls, pose: tuple[float, float, float] | np.ndarray) -> TankState:
+        """A tank at rest at a stored pose (x, y, angle), e.g. a row of /frames/tank."""
+        x, y, angle = (float(v) for v in pose)
+        return cls(x, y, angle, 0.0, 0.0, 0.0)
+
 
 def _ramp(t: float, ramp: float) -> tuple[float, float]:
     """The ramp factor s(t) and its derivative."""

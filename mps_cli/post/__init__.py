@@ -7,7 +7,6 @@ can set NUMBA_NUM_THREADS before the solver is first imported.
 
 from __future__ import annotations
 
-import math
 import tomllib
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -18,6 +17,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from mps_cli import motion
 from mps_cli.case import CaseError
 from mps_cli.store import StoreError, open_run
 
@@ -122,19 +122,13 @@ def nearest_frame(times: np.ndarray, t: float) -> int:
 
 
 def to_tank_frame(position: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Tank coordinates of inertial positions: b = R(-angle) (r - (x, y))."""
-    x, y, angle = (float(v) for v in pose)
-    c, s = math.cos(angle), math.sin(angle)
-    dx = position[:, 0] - x
-    dy = position[:, 1] - y
-    return np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+    """Tank coordinates of inertial positions at a stored pose: b = R(-angle) (r - (x, y))."""
+    return motion.to_tank(position, motion.TankState.at_pose(pose))
 
 
 def to_inertial_frame(body: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """Inertial positions of tank-frame points: r = (x, y) + R(angle) b."""
-    x, y, angle = (float(v) for v in pose)
-    c, s = math.cos(angle), math.sin(angle)
-    return np.stack([x + c * body[:, 0] - s * body[:, 1], y + s * body[:, 0] + c * body[:, 1]], axis=1)
+    """Inertial positions of tank-frame points at a stored pose: r = (x, y) + R(angle) b."""
+    return motion.to_inertial(body, motion.TankState.at_pose(pose))
 
 
 def tank_outline(geometry: TankGeometry, pose: np.ndarray | None) -> np.ndarray:
