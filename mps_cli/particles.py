@@ -13,8 +13,6 @@ WALL = 1
 DUMMY = 2
 """Dummy particle outside the wall: moves with the tank, only fills the kernel support."""
 
-KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy"}
-
 
 @dataclass
 class Particles:

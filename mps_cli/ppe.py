@@ -17,7 +17,6 @@ unknowns and their terms are left out of the Laplacian: a zero normal gradient b
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,8 +145,6 @@ class SolveStats:
     residual: float  # final ||b - A p|| / ||b||
     converged: bool
     rebuilt: bool  # a new AMG hierarchy was set up for this solve
-    setup_seconds: float
-    solve_seconds: float
 
 
 class PressureSolver:
@@ -175,13 +172,11 @@ class PressureSolver:
     def solve(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, SolveStats]:
         b_norm = float(np.linalg.norm(b))
         if b_norm == 0.0:
-            return np.zeros_like(b), SolveStats(0, 0.0, True, False, 0.0, 0.0)
-        started = time.perf_counter()
+            return np.zeros_like(b), SolveStats(0, 0.0, True, False)
         rebuilt = False
         if self._age >= self.reuse or self._shape != matrix.shape:
             self._setup(matrix)
             self._age, self._shape, rebuilt = 0, matrix.shape, True
-        setup_seconds = time.perf_counter() - started
         x, iterations, residual = self._cg(matrix, b, x0, b_norm)
         if residual > self.tolerance and not rebuilt:
             self._setup(matrix)
@@ -189,9 +184,8 @@ class PressureSolver:
             x, more, residual = self._cg(matrix, b, x, b_norm)
             iterations += more
         self._age += 1
-        total = time.perf_counter() - started
         converged = bool(residual <= self.tolerance and np.all(np.isfinite(x)))
-        return x, SolveStats(iterations, residual, converged, rebuilt, setup_seconds, total - setup_seconds)
+        return x, SolveStats(iterations, residual, converged, rebuilt)
 
 
 class PyamgCG(PressureSolver):
