@@ -52,6 +52,9 @@ class Fluid:
     )
     fill_ratio: float | None = _key(None, "", "depth as a fraction of the tank height", gt=0.0, le=1.0)
     blocks: tuple[Block, ...] | None = _key(None, "", "fluid rectangles instead of a depth")
+    surface_slope: float = _key(
+        0.0, "", "initial free-surface slope dy/dx about mid-tank, with depth or fill_ratio (free sloshing)"
+    )
     density: float = _key(1000.0, "kg/m^3", "density rho", gt=0.0)
     viscosity: float = _key(1.01e-6, "m^2/s", "kinematic viscosity nu", ge=0.0)
     gravity: float = _key(9.81, "m/s^2", "gravitational acceleration g, along -y", ge=0.0)
@@ -201,6 +204,11 @@ class Case:
             return tuple((b.x[0], b.x[1], b.y[0], b.y[1]) for b in fluid.blocks)
         depth = self.still_depth
         return ((0.0, self.tank.length, 0.0, depth),)
+
+    def surface_height(self, x: Any) -> Any:
+        """Initial free-surface height at tank x (a float or an array): the depth, tilted by
+        fluid.surface_slope about mid-tank."""
+        return self.still_depth + self.fluid.surface_slope * (x - 0.5 * self.tank.length)
 
     @property
     def still_depth(self) -> float:
@@ -441,7 +449,19 @@ def check_consistency(case: Case) -> None:
             raise CaseError(
                 f"{key} gives a depth of {depth!r} m, fewer than 4 particles of spacing {l0!r} m across it."
             )
+        rise = abs(fluid.surface_slope) * 0.5 * tank.length
+        if depth - rise < 4 * l0 - 1e-12 or depth + rise >= tank.height - 0.5 * l0:
+            raise CaseError(
+                f"fluid.surface_slope = {fluid.surface_slope!r} tilts the surface by {rise:.4g} m at the walls; "
+                f"it must stay at least 4 spacings above the floor and below the tank top (|slope| < "
+                f"{(depth - 4 * l0) / (0.5 * tank.length):.4g} here)."
+            )
     else:
+        if fluid.surface_slope != 0.0:
+            raise CaseError(
+                f"fluid.surface_slope = {fluid.surface_slope!r} needs fluid.depth or fluid.fill_ratio, "
+                "not fluid.blocks."
+            )
         for i, (x0, x1, y0, y1) in enumerate(case.fluid_blocks):
             where = f"fluid.blocks[{i}]"
             if not (x0 < x1 and y0 < y1):

@@ -89,6 +89,9 @@ def fluid_lattice(case: Case) -> np.ndarray:
     ix, iy = np.meshgrid(np.arange(1, nx), np.arange(1, ny), indexing="xy")
     ix, iy = ix.ravel(), iy.ravel()
     inside = np.zeros(ix.shape, dtype=bool)
+    if case.fluid.surface_slope != 0.0:  # a tilted surface over the whole floor
+        inside = iy <= case.surface_height(ix * l0) / l0 + _EPS
+        return np.stack([ix[inside], iy[inside]], axis=1).astype(np.int64)
     for x0, x1, y0, y1 in case.fluid_blocks:
         # (x0, x1] in units of l0, with a tolerance so that x1 = 20 l0 keeps the 20th point.
         inside |= (ix > x0 / l0 + _EPS) & (ix <= x1 / l0 + _EPS) & (iy > y0 / l0 + _EPS) & (iy <= y1 / l0 + _EPS)
@@ -109,8 +112,8 @@ def initial_particles(case: Case) -> Particles:
     position = lattice * l0
     count = len(kind)
     pressure = np.zeros(count)
-    top = case.still_depth
     is_fluid = kind == FLUID
+    top = case.surface_height(position[is_fluid, 0])
     pressure[is_fluid] = case.fluid.density * case.fluid.gravity * np.maximum(top - position[is_fluid, 1], 0.0)
     return Particles(
         position=position.copy(),

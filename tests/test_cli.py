@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import h5py
 import pytest
 from click.testing import CliRunner
@@ -35,7 +37,7 @@ def test_every_case_runs_a_few_steps(path, tmp_path):
 @pytest.mark.parametrize("path", CASE_FILES, ids=lambda p: p.name)
 def test_every_case_file_cites_its_source(path):
     head = path.read_text().splitlines()[0]
-    assert head.startswith("#") and any(year in path.read_text() for year in ("1952", "2012", "1996"))
+    assert head.startswith("#") and re.search(r"\((19|20)\d\d\)", path.read_text())  # "Author (year)"
 
 
 def test_check_prints_counts_and_the_resolved_case():

@@ -100,3 +100,38 @@ def test_roll_keeps_its_axis_fixed_and_velocity_is_rigid():
     ) / (2 * h)
     assert motion.rigid_velocity(motion.to_inertial(body, state), state) == pytest.approx(moved, rel=1e-5)
     assert motion.to_tank(motion.to_inertial(body, state), state) == pytest.approx(body)
+
+
+def test_tilted_surface_follows_its_slope_and_keeps_the_mean_depth():
+    case = load_case(CASES / "natural_sloshing.toml")
+    particles = initial_particles(case)
+    fluid = particles.kind == FLUID
+    x, y = particles.position[fluid, 0], particles.position[fluid, 1]
+    l0, slope = case.particles.spacing, case.fluid.surface_slope
+    columns = np.round(x / l0).astype(int)
+    tops = np.array([y[columns == c].max() for c in np.unique(columns)])
+    surface = case.surface_height(np.unique(columns) * l0)
+    # Each column is filled to the last lattice point at or below the tilted surface.
+    assert np.all(tops <= surface + 1e-9) and np.all(tops > surface - l0)
+    assert tops[-1] - tops[0] == pytest.approx(slope * (x.max() - x.min()), abs=l0)
+    # Whole particles under a tilted line: on average half a spacing less than the depth.
+    assert tops.mean() == pytest.approx(case.still_depth - 0.5 * l0, abs=0.2 * l0)
+    # The initial pressure is hydrostatic below the local surface.
+    p = particles.pressure[fluid]
+    expected = case.fluid.density * case.fluid.gravity * (case.surface_height(x) - y)
+    assert np.allclose(p, expected)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (["fluid.surface_slope=0.5"], "fluid.surface_slope = 0.5 tilts the surface"),
+    ],
+)
+def test_impossible_tilts_are_refused(overrides, message):
+    from mps_cli.case import CaseError
+
+    with pytest.raises(CaseError, match=message):
+        load_case(CASES / "hydrostatic.toml", overrides)
+    with pytest.raises(CaseError, match="needs fluid.depth or fluid.fill_ratio"):
+        load_case(CASES / "dam_break.toml", ["fluid.surface_slope=0.01"])

@@ -597,13 +597,11 @@ def run_sweep(
             )
             for s in todo
         ]
-        with _sigterm_raises():
-            if scheduler:
+        if scheduler:
+            with _sigterm_raises():
                 interrupted = _run_dask(scheduler, tasks, threads, finished)
-            elif jobs == 1:
-                interrupted = _run_here(tasks, finished)
-            else:
-                interrupted = _run_pool(tasks, jobs, per_run, finished)
+        else:
+            interrupted = run_tasks(tasks, jobs, per_run, finished)
         for state in todo:
             if state.status == NOT_RUN and state.path.exists():  # started, then stopped with the sweep
                 _collect(state, None)
@@ -636,6 +634,15 @@ def _describe(state: PointState, outcome: dict[str, Any]) -> str:
         if probe["peak"] is not None:
             text += f", {name} peak {format_value(probe['peak'], probe['units'])}"
     return text
+
+
+def run_tasks(tasks: Sequence[Task], jobs: int, threads: int, finished: Callable[[dict[str, Any]], bool]) -> bool:
+    """Run tasks here (jobs = 1) or on a local pool of `jobs` processes with `threads` Numba threads
+    each; `finished` gets each outcome and returns True to stop. True when the runs were stopped."""
+    with _sigterm_raises():
+        if jobs == 1:
+            return _run_here(tasks, finished)
+        return _run_pool(tasks, jobs, threads, finished)
 
 
 def _run_here(tasks: Sequence[Task], finished: Callable[[dict[str, Any]], bool]) -> bool:

@@ -1,0 +1,59 @@
+"""Where the standard MPS fails and the improved one holds (Zhang & Wan 2012, section 2).
+
+The same still-water tank is run with the improved method (the defaults) and with the standard one
+(Koshizuka kernel, min gradient, gamma = 1, number-density surface test); every other setting is
+shared. The tests fail if the improved method loses its two sharpest advantages, measured in
+docs/validation.md: a floor pressure without step-to-step noise, and no free-surface particles
+inside the fluid. (Measured on this tank over 0.6-1.2 s: floor std 4 Pa against 946 Pa, and 0
+against 44 false-surface particles on average; the tests use 0.3-0.7 s to stay short.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mps_cli.case import parse_case
+from mps_cli.probes import ProbeRecorder
+from mps_cli.run import make_solver
+
+from .conftest import SMALL_TANK
+
+STANDARD = ("method.kernel=koshizuka", "method.gradient=min", "method.gamma=1.0", "method.surface=pnd")
+SETTLE, END = 0.3, 0.7  # s
+
+
+def still_water(overrides: tuple[str, ...]) -> dict[str, np.ndarray | float]:
+    case = parse_case(SMALL_TANK, [f"time.end={END}", *overrides])
+    solver = make_solver(case)
+    recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
+    l0, depth = case.particles.spacing, case.still_depth
+    bottom, false_surface = [], []
+    while solver.time < END - 0.5 * case.dt:
+        solver.step()
+        if solver.time < SETTLE:
+            continue
+        bottom.append(recorder.values(solver.particles, solver.tank)["bottom"])
+        y = solver.particles.position[: solver.n_fluid, 1]
+        deep = y < depth - 3 * l0
+        false_surface.append(np.count_nonzero(solver.particles.surface[: solver.n_fluid][deep]))
+    rho_g_h = case.fluid.density * case.fluid.gravity * depth
+    return {"bottom": np.array(bottom), "false_surface": np.array(false_surface), "rho_g_h": rho_g_h}
+
+
+@pytest.fixture(scope="module")
+def methods():
+    return {"improved": still_water(()), "standard": still_water(STANDARD)}
+
+
+def test_improved_floor_pressure_is_quiet_where_the_standard_one_is_noisy(methods):
+    improved, standard = methods["improved"], methods["standard"]
+    rho_g_h = improved["rho_g_h"]
+    assert improved["bottom"].mean() == pytest.approx(rho_g_h, rel=0.05)
+    assert improved["bottom"].std() < 0.05 * rho_g_h
+    assert standard["bottom"].std() > 10 * improved["bottom"].std()
+
+
+def test_improved_surface_test_flags_nothing_inside_the_fluid(methods):
+    assert methods["improved"]["false_surface"].max() == 0
+    assert methods["standard"]["false_surface"].mean() > 5

@@ -1,0 +1,36 @@
+"""The quick validation report, end to end (about 10 core-minutes: `pytest -m validation`).
+
+Runs `scripts/validate.py --quick` into a temporary folder and checks that the improved method keeps
+the advantages the full report (docs/validation.md) measures, at the quick mode's coarse spacing.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "validate.py"
+
+
+@pytest.mark.validation
+def test_quick_report_keeps_the_improved_methods_advantages(tmp_path):
+    docs = tmp_path / "docs"
+    subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--work", str(tmp_path / "runs"), "--docs", str(docs)], check=True
+    )
+    assert (docs / "validation.md").read_text().startswith("# Validation and stability report")
+    results = json.loads((docs / "validation" / "results.json").read_text())
+    improved, standard = results["hydrostatic"]["improved"], results["hydrostatic"]["standard"]
+    assert improved["bottom"]["spread"] * 10 < standard["bottom"]["spread"]
+    assert improved["false_surface"] == 0.0 < standard["false_surface"]
+    assert abs(improved["bottom"]["error"]) < 0.1  # first order in l0: +7 % at the quick 6 mm
+    dam = results["dam_break"]
+    assert dam["improved"]["rms"]["half-inch table"] < 0.25
+    p1 = results["stability"]["p1"]
+    assert p1["improved"]["roughness"] < p1["standard"]["roughness"]
+    gamma = results["gamma"]
+    assert gamma["0.001"]["roughness"] < gamma["1.0"]["roughness"]
