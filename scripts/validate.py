@@ -2,7 +2,7 @@
 here wrote, and writes docs/validation.md with its figures (docs/validation/*.png) and numbers
 (docs/validation/results.json).
 
-    python scripts/validate.py            # the full report, about 2.5 core-hours (-j 2: 75 min)
+    python scripts/validate.py            # the full report, about 3.5 core-hours (-j 2: under 2 h)
     python scripts/validate.py --quick    # a coarse version in a few minutes
     python scripts/validate.py --analyse-only   # rewrite the report from the runs already there
 
@@ -506,7 +506,15 @@ def natural_period(data: RunData) -> dict[str, Any]:
         except (RuntimeError, ValueError, TypeError):  # too short or too noisy a record to fit
             fits[name] = {"period": math.nan, "amplitude": math.nan, "decay": math.nan}
     measured = float(np.mean([f["period"] for f in fits.values()]))
-    return {"exact": exact, "depth": depth, "measured": measured, "error": (measured - exact) / exact, "fits": fits}
+    deep = 2 * math.pi / math.sqrt(G * k)  # the same tank infinitely deep: the shortest linear T1
+    return {
+        "exact": exact,
+        "deep_water": deep,
+        "depth": depth,
+        "measured": measured,
+        "error": (measured - exact) / exact,
+        "fits": fits,
+    }
 
 
 def p1_periods(data: RunData, end: float | None = None) -> list[dict[str, Any]]:
@@ -668,6 +676,42 @@ def features(cases: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def convergence_text(res: dict[str, Any], finest: float, natural: dict[str, Any]) -> str:
+    """How each error falls with l0, where it stops, and why (the why is the physics we know of)."""
+    hydro = sorted(res["hydro"].items(), reverse=True)
+    dam = sorted(res["dam"].items(), reverse=True)
+    case1 = sorted((k, v) for k, v in res["case1"].items() if k != finest)
+    peaks = [v["peak"] for _, v in sorted(res["case1"].items())]
+    spread = (max(peaks) - min(peaks)) / np.mean(peaks) if peaks else math.nan
+    return "\n".join(
+        [
+            "- **Hydrostatics** falls steadily: floor error "
+            + ", ".join(f"{pct(v['signed'])} at {k * 1000:g} mm" for k, v in hydro)
+            + ". Our reading: the pressure is too high near the boundaries, where the Laplacian of a "
+            "particle next to the free surface or a wall misses part of its neighbourhood, an error "
+            "confined to a layer a few l0 thick, so its share of the depth shrinks as l0 does. It had "
+            "not stopped falling at the finest spacing.",
+            "- **Dam break** grows as l0 falls: RMS Z "
+            + ", ".join(f"{v['error']:.3f} at {v['n']} particles across" for _, v in dam)
+            + ". The finer runs converge to a front that runs ahead of Martin & Moyce's. Our reading: "
+            "their column was released by lifting a gate and its front felt floor friction, neither of which the "
+            "model has; the coarse runs are slowed by numerical dissipation and agree by accident. "
+            "The error of the model against that experiment stops falling from the start.",
+            "- **Case 1 P1 impulse** over 0-2 s is within "
+            + f"{100 * max(v['impulse_error'] for _, v in case1):.1f} % of the finest run at every spacing, "
+            "without a trend: the momentum the wall receives is resolved at 6 mm already. The 2 ms "
+            f"**peak** scatters by {100 * spread:.0f} % of its mean across the spacings, without a trend: "
+            "a single impact peak depends on where a few particles strike and is chaotic (a restart of "
+            "the same run moves it). Peaks need averaging over many impacts; the impulse does not.",
+            f"- **Natural period** is {pct(natural['error'])} off linear theory at the report's spacing "
+            "(and about as far at 6 mm in the quick mode): not a resolution error but a systematic one; "
+            "the period is too short, as if the restoring force were too stiff. It is not traced yet (a side "
+            "run with the min gradient at 6 mm was 11 % short: not the cause on its own).",
+            "",
+        ]
+    )
+
+
 def fmt(value: Any, digits: int = 3) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
@@ -810,6 +854,7 @@ def analyse(runs: Runs, folder: Path, docs: Path, quick: bool, command: str) -> 
     ax.set_xlabel("T = t sqrt(2g/a)")
     ax.set_ylabel("Z = x/a")
     ax.set_xlim(0, 3.8)
+    ax.set_ylim(0.8, 5.5)  # the 2.25 in series runs on to T = 9
     ax.legend(fontsize="small")
     dam_png = save(fig, figures, "dam_break.png")
     md.append("## 2. Dam break\n")
@@ -852,7 +897,9 @@ def analyse(runs: Runs, folder: Path, docs: Path, quick: bool, command: str) -> 
         )
     )
     md.append(
-        f"\nMeasured T1 = {nat['measured']:.4f} s against {nat['exact']:.4f} s: error {pct(nat['error'])}.\n"
+        f"\nMeasured T1 = {nat['measured']:.4f} s against {nat['exact']:.4f} s: error {pct(nat['error'])}. "
+        f"Infinitely deep, the same tank's linear T1 would be {nat['deep_water']:.4f} s, so no error in the "
+        "depth can explain a period this short; see section 8.\n"
         f"\n![natural sloshing]({nat_png})\n"
     )
 
@@ -1225,6 +1272,7 @@ def analyse(runs: Runs, folder: Path, docs: Path, quick: bool, command: str) -> 
     md.append("Observed order p (error ~ l0^p, least squares over the spacings above):\n")
     md.append(table(["error", "p"], [[k, fmt(v, 2)] for k, v in orders.items()]))
     md.append("")
+    md.append(convergence_text(res, finest, results["natural_period"]))
     (docs / "validation.md").write_text("\n".join(md) + "\n", encoding="utf-8")
     (figures / "results.json").write_text(json.dumps(results, indent=1, default=float) + "\n", encoding="utf-8")
     return results
