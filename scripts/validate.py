@@ -46,7 +46,7 @@ from mps_cli.post.sweep import Task, impulse_per_period, run_tasks  # noqa: E402
 from mps_cli.store import StoreError, open_run  # noqa: E402
 
 CASES = ROOT / "cases"
-REFERENCE = ROOT.parent / "shared" / "reference"
+REFERENCE = ROOT / "reference"  # published measurements, copied with their sources (reference/README.md)
 STANDARD = ("method.kernel=koshizuka", "method.gradient=min", "method.gamma=1.0", "method.surface=pnd")
 RHO, G = 1000.0, 9.81
 SMOOTHING = 0.002  # s: the P1 average the tables quote beside the raw (single-step) peak
