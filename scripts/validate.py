@@ -39,7 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from mps_cli import __version__  # noqa: E402
-from mps_cli.case import Case, case_to_toml, load_case  # noqa: E402
+from mps_cli.case import Case, Method, case_to_toml, load_case  # noqa: E402
 from mps_cli.post import read_probes  # noqa: E402
 from mps_cli.post.plot import moving_average  # noqa: E402
 from mps_cli.post.sweep import Task, impulse_per_period, run_tasks  # noqa: E402
@@ -47,6 +47,7 @@ from mps_cli.store import StoreError, open_run  # noqa: E402
 
 CASES = ROOT / "cases"
 REFERENCE = ROOT / "reference"  # published measurements, copied with their sources (reference/README.md)
+DEFAULT_GAMMA = Method().gamma  # the paper's 0.01; runs at other values carry it in their names
 STANDARD = ("method.kernel=koshizuka", "method.gradient=min", "method.gamma=1.0", "method.surface=pnd")
 RHO, G = 1000.0, 9.81
 SMOOTHING = 0.002  # s: the P1 average the tables quote beside the raw (single-step) peak
@@ -145,24 +146,17 @@ def natural_run(l0: float, end: float) -> Run:
     return Run(f"natural_{_mm(l0)}_t{end:g}", "natural_sloshing.toml", overrides)
 
 
-def case1_run(l0: float, dtp: float, end: float, standard: bool = False, gamma: float | None = None) -> Run:
+def case1_run(l0: float, dtp: float, end: float, standard: bool = False, gamma: float = DEFAULT_GAMMA) -> Run:
     method = "standard" if standard else "improved"
-    overrides = [f"time.dt_per_period={dtp!r}"]
-    if l0 != 0.003:
-        overrides.append(f"particles.spacing={l0!r}")
-    if end != 8.0:
-        overrides.append(f"time.end={end!r}")
-    if standard:
-        overrides += STANDARD
-    if gamma is not None and gamma != 0.01:
-        overrides.append(f"method.gamma={gamma!r}")
-    tag = "" if gamma is None or gamma == 0.01 else f"_gamma{gamma:g}"
-    return Run(f"case1_{method}_{_mm(l0)}_dtp{dtp:g}_t{end:g}{tag}", "case1.toml", tuple(overrides))
+    overrides = (f"time.dt_per_period={dtp!r}", f"particles.spacing={l0!r}", f"time.end={end!r}")
+    overrides += STANDARD if standard else (f"method.gamma={gamma!r}",)
+    tag = "" if gamma == DEFAULT_GAMMA else f"_gamma{gamma:g}"
+    return Run(f"case1_{method}_{_mm(l0)}_dtp{dtp:g}_t{end:g}{tag}", "case1.toml", overrides)
 
 
 def case2_run(end: float, l0: float) -> Run:
-    overrides = [f"time.end={end!r}"] + ([f"particles.spacing={l0!r}"] if l0 != 0.003 else [])
-    return Run(f"case2_improved_{_mm(l0)}_t{end:g}", "case2.toml", tuple(overrides))
+    overrides = (f"time.end={end!r}", f"particles.spacing={l0!r}")
+    return Run(f"case2_improved_{_mm(l0)}_t{end:g}", "case2.toml", overrides)
 
 
 @dataclass
@@ -225,7 +219,7 @@ class Runs:
 # --------------------------------------------------------------------------------------------------
 
 
-def needs_running(run: Run, path: Path) -> bool:
+def needs_running(run: Run, case: Case, path: Path) -> bool:
     """Whether `run` must be (re)run into `path`. Never touches a file someone else may be writing.
 
     A symbolic link, or a file that cannot be opened or says `running` and changed in the last two
@@ -247,19 +241,20 @@ def needs_running(run: Run, path: Path) -> bool:
         return True
     if status == "running" and recent:
         raise SystemExit(f"validate: {path} is being written by another process; wait for it or remove it.")
-    return status not in FINISHED or stored != case_to_toml(run.case())
+    return status not in FINISHED or stored != case_to_toml(case)
 
 
 def execute(runs: Sequence[Run], folder: Path, jobs: int) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    todo = [r for r in runs if needs_running(r, folder / f"{r.name}.h5")]
+    cases = {r.name: r.case() for r in runs}
+    todo = [r for r in runs if needs_running(r, cases[r.name], folder / f"{r.name}.h5")]
     print(
         f"validate: {len(runs)} runs in {folder}, {len(runs) - len(todo)} reused, "
         f"{len(todo)} to run on {jobs} process(es)"
     )
     # Longest first, so that the pool does not end with one long run on an idle machine.
-    todo.sort(key=lambda r: -estimated_cost(r.case()))
-    tasks = [Task(r.name, r.case(), str(folder / f"{r.name}.h5"), overwrite=True, threads=1) for r in todo]
+    todo.sort(key=lambda r: -estimated_cost(cases[r.name]))
+    tasks = [Task(r.name, cases[r.name], str(folder / f"{r.name}.h5"), overwrite=True, threads=1) for r in todo]
     started = time.perf_counter()
 
     def finished(outcome: dict[str, Any]) -> bool:

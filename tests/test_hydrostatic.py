@@ -5,11 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mps_cli.case import parse_case
-from mps_cli.probes import ProbeRecorder
-from mps_cli.run import make_solver
-
-from .conftest import SMALL_TANK
+from .conftest import run_still_water
 
 SETTLE = 0.6  # s: the lattice start rearranges, then the pressure field settles
 END = 1.2
@@ -17,24 +13,17 @@ END = 1.2
 
 @pytest.fixture(scope="module")
 def settled():
-    case = parse_case(SMALL_TANK, [f"time.end={END}"])
-    solver = make_solver(case)
-    particles = solver.particles
-    recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
-    bottom, level, holes, volume = [], [], [], []
-    l0, depth = case.particles.spacing, case.still_depth
-    while solver.time < END - 0.5 * case.dt:
-        stats = solver.step()
-        if solver.time < SETTLE:
-            continue
-        values = recorder.values(particles, solver.tank)
-        bottom.append(values["bottom"])
-        level.append(values["level"])
-        volume.append(stats.volume_ratio)
-        y = particles.position[: solver.n_fluid, 1]
-        deep = y < depth - 3 * l0  # three rows below the still surface: never surface
-        holes.append(int(np.count_nonzero(particles.surface[: solver.n_fluid][deep])))
-    return case, particles, solver, np.array(bottom), np.array(level), np.array(holes), np.array(volume)
+    run = run_still_water((), SETTLE, END)
+    solver = run.solver
+    return (
+        run.case,
+        solver.particles,
+        solver,
+        np.array(run.bottom),
+        np.array(run.level),
+        np.array(run.deep_surface),
+        np.array(run.volume),
+    )
 
 
 def test_bottom_pressure_is_rho_g_h(settled):

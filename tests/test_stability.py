@@ -13,32 +13,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mps_cli.case import parse_case
-from mps_cli.probes import ProbeRecorder
-from mps_cli.run import make_solver
-
-from .conftest import SMALL_TANK
+from .conftest import run_still_water
 
 STANDARD = ("method.kernel=koshizuka", "method.gradient=min", "method.gamma=1.0", "method.surface=pnd")
 SETTLE, END = 0.3, 0.7  # s
 
 
 def still_water(overrides: tuple[str, ...]) -> dict[str, np.ndarray | float]:
-    case = parse_case(SMALL_TANK, [f"time.end={END}", *overrides])
-    solver = make_solver(case)
-    recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
-    l0, depth = case.particles.spacing, case.still_depth
-    bottom, false_surface = [], []
-    while solver.time < END - 0.5 * case.dt:
-        solver.step()
-        if solver.time < SETTLE:
-            continue
-        bottom.append(recorder.values(solver.particles, solver.tank)["bottom"])
-        y = solver.particles.position[: solver.n_fluid, 1]
-        deep = y < depth - 3 * l0
-        false_surface.append(np.count_nonzero(solver.particles.surface[: solver.n_fluid][deep]))
-    rho_g_h = case.fluid.density * case.fluid.gravity * depth
-    return {"bottom": np.array(bottom), "false_surface": np.array(false_surface), "rho_g_h": rho_g_h}
+    run = run_still_water(overrides, SETTLE, END)
+    rho_g_h = run.case.fluid.density * run.case.fluid.gravity * run.case.still_depth
+    return {"bottom": np.array(run.bottom), "false_surface": np.array(run.deep_surface), "rho_g_h": rho_g_h}
 
 
 @pytest.fixture(scope="module")
