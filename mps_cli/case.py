@@ -67,7 +67,9 @@ DEFAULT_DEPTH = 0.06
 class ParticleSettings:
     spacing: float = _key(0.003, "m", "initial particle spacing l0", gt=0.0)
     wall_layers: int = _key(1, "", "layers of wall particles on the tank boundary", ge=1, le=3)
-    dummy_layers: int = _key(2, "", "layers of dummy particles outside the wall", ge=0, le=6)
+    dummy_layers: int | None = _key(
+        None, "", "layers of dummy particles outside the wall (default: as many as the kernel radii reach)", ge=0, le=6
+    )
 
 
 @dataclass(frozen=True)
@@ -82,48 +84,148 @@ class Motion:
 @dataclass(frozen=True)
 class Time:
     end: float = _key(8.0, "s", "simulated time", gt=0.0)
-    dt_per_period: float = _key(2e-4, "", "time step as a fraction of motion.period", gt=0.0, le=0.1)
-    dt: float | None = _key(None, "s", "time step; overrides dt_per_period", gt=0.0)
+    dt: float | None = _key(None, "s", "fixed time step (default: adaptive, see time.courant)", gt=0.0)
+    dt_per_period: float | None = _key(None, "", "fixed time step as a fraction of motion.period", gt=0.0, le=0.1)
+    courant: float = _key(0.2, "", "adaptive step: dt <= courant x min(l0/|u|max, l0 sqrt(rho/p_max)*)", gt=0.0, le=1.0)
+    force_factor: float = _key(
+        0.05, "", "adaptive step: dt <= force_factor x sqrt(l0/|a|max), |a|max >= g", gt=0.0, le=1.0
+    )
+    dt_max: float = _key(0.01, "s", "largest adaptive time step", gt=0.0)
+    dt_min: float = _key(1e-7, "s", "an adaptive step below this stops the run as diverged", gt=0.0)
+
+
+_PAPER: dict[str, Any] = {
+    "kernel": "zhang-wan",
+    "gradient": "sum",
+    "gamma": 0.01,
+    "surface": "vector",
+    "alpha": 0.5,
+    "beta": 0.97,
+    "beta_low": 0.8,
+    "min_neighbors": 0,
+    "re_pnd": 2.1,
+    "re_laplacian": 4.0,
+    "dummy_pressure": "wall",
+    "surface_closure": False,
+    "clamp_negative": True,
+    "collision_distance": 0.8,
+    "collision_restitution": 0.2,
+    "sound_speed": 200.0,
+    "wall_guard": 0.5,
+    "correction_floor": 0.2,
+    "shifting": 0.0,
+    "shift_cap": 0.1,
+    "shift_limit": 0.2,
+    "numerical_viscosity": 0.0,
+}
+PRESETS: dict[str, dict[str, Any]] = {
+    "consistent": {
+        **_PAPER,
+        "gradient": "corrected",
+        "re_laplacian": 2.1,
+        "dummy_pressure": "neumann",
+        "surface_closure": True,
+        "shifting": 20.0,
+        "numerical_viscosity": 0.07,
+    },
+    "zhang-wan-2012": _PAPER,
+    "koshizuka-oka-1996": {**_PAPER, "kernel": "koshizuka", "gradient": "min", "gamma": 1.0, "surface": "pnd"},
+}
+"""Method presets: every method key's value. `consistent` (the default) is the measured best:
+corrected gradient, Neumann walls, closed free-surface rows, shifting, numerical viscosity (README,
+docs/validation.md). `zhang-wan-2012` is the paper's improved MPS with the choices it leaves open
+as first measured; `koshizuka-oka-1996` the standard MPS (kernel eq. 3, min gradient, density
+source, number-density surface test) with the same open choices. A key written in the case file
+overrides its preset's value."""
+
+DEFAULT_PRESET = "consistent"
+
+
+def _method_key(name: str, unit: str, help: str, **rules: Any) -> Any:
+    """A method key whose default is the default preset's value."""
+    return _key(PRESETS[DEFAULT_PRESET][name], unit, help, **rules)
 
 
 @dataclass(frozen=True)
 class Method:
-    kernel: str = _key(
-        "zhang-wan", "", "weight function: eq. 4 (non-singular) or eq. 3", choices=("zhang-wan", "koshizuka")
+    preset: str = _key(
+        DEFAULT_PRESET, "", "the method's keys at once; a key set here overrides it", choices=tuple(PRESETS)
     )
-    gradient: str = _key("sum", "", "pressure gradient: (p_j + p_i), eq. 5, or (p_j - min p)", choices=("sum", "min"))
-    gamma: float = _key(0.01, "", "weight of the density term in the mixed source, eq. 14", ge=0.0, le=1.0)
-    surface: str = _key(
-        "vector", "", "free-surface test: vector F of eq. 16-17, or n* < beta n0 (eq. 15)", choices=("vector", "pnd")
+    kernel: str = _method_key(
+        "kernel", "", "weight function: eq. 4 (non-singular) or eq. 3", choices=("zhang-wan", "koshizuka")
     )
-    alpha: float = _key(0.5, "", "threshold on the length of F for the vector test", gt=0.0)
-    beta: float = _key(0.97, "", "n*/n0 at or above which a particle is interior", gt=0.0, le=1.0)
-    beta_low: float = _key(0.8, "", "n*/n0 below which a particle is surface (vector test)", gt=0.0, le=1.0)
-    min_neighbors: int = _key(
-        0, "", "a particle with fewer neighbours within re_pnd is surface (12 inside the lattice; 0 = off)", ge=0
-    )
-    re_pnd: float = _key(2.1, "l0", "radius for number density, gradient, divergence, surface", ge=1.2, le=5.0)
-    re_laplacian: float = _key(4.0, "l0", "radius for the Laplacian (PPE and viscosity)", ge=1.2, le=6.0)
-    dummy_pressure: str = _key(
-        "wall",
+    gradient: str = _method_key(
+        "gradient",
         "",
-        "dummy pressure seen by the gradient: nearest wall's, that plus hydrostatic, or zero",
-        choices=("wall", "hydrostatic", "zero"),
+        "pressure gradient: (p_j + p_i), eq. 5; (p_j - min p); C^-1 (p_j - p_i) (corrected); C^-1 (p_j + p_i)",
+        choices=("sum", "min", "corrected", "corrected-sum"),
     )
-    clamp_negative: bool = _key(True, "", "negative pressures are set to zero after the solve")
-    collision_distance: float = _key(
-        0.8, "l0", "particles closer than this are pushed apart inelastically (0 = off)", ge=0.0, lt=1.0
+    gamma: float = _method_key("gamma", "", "weight of the density term in the mixed source, eq. 14", ge=0.0, le=1.0)
+    surface: str = _method_key(
+        "surface", "", "free-surface test: vector F of eq. 16-17, or n* < beta n0 (eq. 15)", choices=("vector", "pnd")
     )
-    collision_restitution: float = _key(0.2, "", "restitution of the collision guards", ge=0.0, le=1.0)
-    sound_speed: float = _key(
-        200.0, "m/s", "quasi-compressibility of the PPE: the fluid's sound speed (0 = incompressible)", ge=0.0
+    alpha: float = _method_key("alpha", "", "threshold on the length of F for the vector test", gt=0.0)
+    beta: float = _method_key("beta", "", "n*/n0 at or above which a particle is interior", gt=0.0, le=1.0)
+    beta_low: float = _method_key(
+        "beta_low", "", "n*/n0 below which a particle is surface (vector test)", gt=0.0, le=1.0
     )
-    wall_guard: float = _key(
-        0.5,
+    min_neighbors: int = _method_key(
+        "min_neighbors",
+        "",
+        "a particle with fewer neighbours within re_pnd is surface (12 in the lattice; 0 = off)",
+        ge=0,
+    )
+    re_pnd: float = _method_key(
+        "re_pnd", "l0", "radius for number density, gradient, divergence, surface, shifting", ge=1.2, le=5.0
+    )
+    re_laplacian: float = _method_key(
+        "re_laplacian", "l0", "radius for the Laplacian (PPE and viscosity)", ge=1.2, le=6.0
+    )
+    dummy_pressure: str = _method_key(
+        "dummy_pressure",
+        "",
+        "walls: dummies at the nearest wall's pressure, that plus rho g depth, or zero, all left out of the PPE; or "
+        "neumann: dummies and dry walls extend the pressure with rho (g - a_wall) in the PPE and the gradient",
+        choices=("wall", "hydrostatic", "zero", "neumann"),
+    )
+    surface_closure: bool = _method_key(
+        "surface_closure", "", "PPE rows below a free surface close their missing neighbours as a linear field"
+    )
+    clamp_negative: bool = _method_key("clamp_negative", "", "negative pressures are set to zero after the solve")
+    collision_distance: float = _method_key(
+        "collision_distance",
+        "l0",
+        "particles closer than this are pushed apart inelastically (0 = off)",
+        ge=0.0,
+        lt=1.0,
+    )
+    collision_restitution: float = _method_key(
+        "collision_restitution", "", "restitution of the collision guards", ge=0.0, le=1.0
+    )
+    sound_speed: float = _method_key(
+        "sound_speed", "m/s", "quasi-compressibility of the PPE: the fluid's sound speed (0 = incompressible)", ge=0.0
+    )
+    wall_guard: float = _method_key(
+        "wall_guard",
         "l0",
         "fluid closer than this to a wall line is put back, its outward velocity reflected (0 = off)",
         ge=0.0,
         lt=1.0,
+    )
+    correction_floor: float = _method_key(
+        "correction_floor",
+        "",
+        "smallest eigenvalue of the corrective matrix (1 = full lattice) left uncapped",
+        gt=0.0,
+        le=1.0,
+    )
+    shifting: float = _method_key(
+        "shifting", "", "particle shifting A: dr = -min(A l0 |u| dt, shift_cap l0^2) grad C (0 = off)", ge=0.0
+    )
+    shift_cap: float = _method_key("shift_cap", "", "largest shifting coefficient per step, in l0^2", gt=0.0, le=0.25)
+    shift_limit: float = _method_key("shift_limit", "l0", "largest shift of a particle in one step", gt=0.0, le=1.0)
+    numerical_viscosity: float = _method_key(
+        "numerical_viscosity", "", "alpha of the fluid-fluid viscosity alpha l0 sqrt(g l0) (0 = off)", ge=0.0
     )
 
 
@@ -138,10 +240,17 @@ class Solver:
     tolerance: float = _key(1e-8, "", "relative residual at which CG stops", gt=0.0, lt=1.0)
     max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
     courant_limit: float = _key(
-        1.0, "", "a step in which a particle moves more than this many spacings stops the run as diverged", gt=0.0
+        1.0, "", "spacings per step beyond which a particle counts toward a blow-up (solver.blowup_fraction)", gt=0.0
     )
     hierarchy_reuse: int = _key(
         50, "steps", "steps one AMG setup is reused by the preconditioner (1 = set up every step)", ge=1
+    )
+    blowup_fraction: float = _key(
+        0.005,
+        "",
+        "more fluid particles than this share (at least 5) leaving or outrunning in one step: diverged",
+        gt=0.0,
+        le=1.0,
     )
 
 
@@ -152,6 +261,12 @@ class Probe:
     position: tuple[float, float] = _key((0.0, 0.0), "m", "tank coordinates; elevation probes use x only")
     radius: float = _key(2.1, "l0", "radius of the kernel-weighted average around the position", gt=0.0, le=10.0)
     time_window: float = _key(0.0, "s", "moving time average of the per-step values (0 = none)", ge=0.0)
+    average: str = _key(
+        "auto",
+        "",
+        "pressure probe over 'wall' particles only, 'all' (fluid and wall), or 'auto': wall on a wall",
+        choices=("auto", "wall", "all"),
+    )
 
 
 FRAME_FIELDS = ("position", "velocity", "pressure", "surface")
@@ -184,11 +299,27 @@ class Case:
     # ---- derived quantities used by the solver ----
 
     @property
-    def dt(self) -> float:
-        """The time step: `time.dt` if given, else `time.dt_per_period * motion.period`."""
+    def dt(self) -> float | None:
+        """The fixed time step: `time.dt`, else `time.dt_per_period * motion.period`; None: adaptive."""
         if self.time.dt is not None:
             return self.time.dt
-        return self.time.dt_per_period * self.motion.period
+        if self.time.dt_per_period is not None:
+            return self.time.dt_per_period * self.motion.period
+        return None
+
+    @property
+    def dummy_layers(self) -> int:
+        """Dummy layers: `particles.dummy_layers`, or as many as the kernels reach behind the wall.
+
+        A wall particle's kernel reaches ceil(r_e / l0) - 1 rows past it. The number density and
+        gradient (re_pnd) always see the dummies; the PPE (re_laplacian) only with Neumann walls.
+        """
+        if self.particles.dummy_layers is not None:
+            return self.particles.dummy_layers
+        reach = self.method.re_pnd
+        if self.method.dummy_pressure == "neumann":
+            reach = max(reach, self.method.re_laplacian)
+        return max(0, math.ceil(reach - 1e-9) - self.particles.wall_layers)
 
     @property
     def roll_center(self) -> tuple[float, float]:
@@ -328,7 +459,9 @@ def case_from_dict(raw: dict[str, Any]) -> Case:
     if "title" in raw:
         values["title"] = _check_value(Case, _field(Case, "title"), raw["title"], "title")
     for section, cls in SECTIONS.items():
-        if section in raw:
+        if section == "method":
+            values[section] = _build_method(raw.get("method", {}))
+        elif section in raw:
             values[section] = _build(cls, raw[section], section)
     if "probes" in raw:
         probes = raw["probes"]
@@ -338,6 +471,20 @@ def case_from_dict(raw: dict[str, Any]) -> Case:
     case = Case(**values)
     check_consistency(case)
     return case
+
+
+def _build_method(table: Any) -> Method:
+    """The method: its preset's values, then every key the case writes (validated as usual)."""
+    if not isinstance(table, dict):
+        raise CaseError(f"method must be a table, got {table!r}.")
+    preset = _check_value(Method, _field(Method, "preset"), table.get("preset", DEFAULT_PRESET), "method.preset")
+    return _build(Method, {**PRESETS[preset], **table, "preset": preset}, "method")
+
+
+def method_overrides(method: Method) -> dict[str, Any]:
+    """The method keys whose value differs from the method's preset: what the case itself set."""
+    preset = PRESETS[method.preset]
+    return {name: getattr(method, name) for name in preset if getattr(method, name) != preset[name]}
 
 
 def _field(cls: type, name: str) -> dataclasses.Field:
@@ -479,8 +626,14 @@ def check_consistency(case: Case) -> None:
         )
     if case.motion.kind == "roll" and case.motion.amplitude >= 60.0:
         raise CaseError(f"motion.amplitude = {case.motion.amplitude!r} degrees of roll must be below 60.")
-    if case.dt > 0.5 * case.time.end:
+    if case.time.dt is not None and case.time.dt_per_period is not None:
+        raise CaseError(
+            "time.dt and time.dt_per_period are both given; give one of them, or neither for the adaptive step."
+        )
+    if case.dt is not None and case.dt > 0.5 * case.time.end:
         raise CaseError(f"the time step {case.dt!r} s is longer than half of time.end = {case.time.end!r} s.")
+    if case.time.dt_min >= case.time.dt_max:
+        raise CaseError(f"time.dt_min = {case.time.dt_min!r} s must be below time.dt_max = {case.time.dt_max!r} s.")
     names = [p.name for p in case.probes]
     for i, probe in enumerate(case.probes):
         where = f"probes[{i}]"

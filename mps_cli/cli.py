@@ -6,6 +6,7 @@ command line is wrong, 130 the run was interrupted (Ctrl-C or SIGTERM; the file 
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -13,7 +14,7 @@ from pathlib import Path
 import click
 
 from mps_cli import __version__
-from mps_cli.case import Case, CaseError, case_to_toml, load_case, schema_rows
+from mps_cli.case import Case, CaseError, case_to_toml, load_case, method_overrides, schema_rows
 from mps_cli.store import StoreError
 
 EXIT_FAILED = 1
@@ -108,7 +109,6 @@ def check(case_path: str, overrides: tuple[str, ...]) -> None:
     case = _load(case_path, overrides)
     counts = particle_counts(initial_particles(case))
     constants = case_constants(case)
-    steps = round(case.time.end / case.dt)
     frames = int(case.time.end / case.output.frame_interval + 1e-9) + 1
     click.echo(f"# {case_path}: valid")
     click.echo(
@@ -119,7 +119,20 @@ def check(case_path: str, overrides: tuple[str, ...]) -> None:
         f"# n0 = {constants.n0:.6f} (r_e = {case.method.re_pnd} l0), n0 = {constants.n0_laplacian:.6f} and "
         f"lambda = {constants.lam / case.particles.spacing**2:.6f} l0^2 (r_e = {case.method.re_laplacian} l0)"
     )
-    click.echo(f"# dt = {case.dt:.6g} s, {steps} steps, {frames} frames")
+    if case.dt is not None:
+        click.echo(f"# time step: fixed, dt = {case.dt:.6g} s, {round(case.time.end / case.dt)} steps, {frames} frames")
+    else:
+        click.echo(
+            f"# time step: adaptive, time.courant = {case.time.courant:g}, "
+            f"time.force_factor = {case.time.force_factor:g}, at most {case.time.dt_max:g} s; "
+            f"{frames} frames at their exact times"
+        )
+    overrides = method_overrides(case.method)
+    changed = ", ".join(f"{k} = {v!r}" for k, v in overrides.items()) or "none"
+    click.echo(f"# method: preset {case.method.preset!r}; keys the case sets over it: {changed}")
+    for f in dataclasses.fields(case.method):
+        mark = "  (case)" if f.name in overrides else ""
+        click.echo(f"#   method.{f.name:22s} = {getattr(case.method, f.name)!r}{mark}")
     click.echo(case_to_toml(case), nl=False)
 
 
@@ -132,7 +145,7 @@ def keys() -> None:
 
 
 class ProgressLine:
-    """A one-line progress report on stderr: simulated time, steps per second, ETA.
+    """A one-line progress report on stderr: simulated time, the current dt, ms per step, ETA.
 
     On a terminal the line is redrawn in place; otherwise a line is printed every 10 %.
     """
@@ -151,9 +164,10 @@ class ProgressLine:
         width = 24
         filled = int(round(width * fraction))
         eta = _clock(p.eta_seconds) if p.eta_seconds != float("inf") else "--:--"
+        escaped = f"  {p.escaped} escaped" if p.escaped else ""
         text = (
             f"t = {p.time:7.3f} / {p.end:.3f} s [{'#' * filled}{'.' * (width - filled)}] {100 * fraction:5.1f}%"
-            f"  {p.steps_per_second:6.1f} steps/s  ETA {eta}"
+            f"  dt {p.dt:.2e} s  {p.ms_per_step:6.2f} ms/step  ETA {eta}{escaped}"
         )
         if self.tty:
             click.echo("\r" + text, nl=False, err=True)

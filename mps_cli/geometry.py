@@ -73,7 +73,7 @@ def boundary_layers(case: Case) -> tuple[np.ndarray, np.ndarray]:
     ny = round(case.tank.height / l0)
     points: list[tuple[int, int]] = []
     kinds: list[int] = []
-    layers = case.particles.wall_layers + case.particles.dummy_layers
+    layers = case.particles.wall_layers + case.dummy_layers
     for k in range(layers):
         ring = _rectangle_ring(-k, -k, nx + k, ny + k, case.tank.closed, top=ny)
         points += ring
@@ -122,6 +122,7 @@ def initial_particles(case: Case) -> Particles:
         kind=kind,
         surface=np.zeros(count, dtype=bool),
         body_position=position.copy(),
+        escape_time=np.full(count, np.nan),
     )
 
 

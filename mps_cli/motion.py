@@ -24,6 +24,9 @@ class TankState:
     vx: float  # m/s, velocity of the tank-frame origin
     vy: float
     omega: float  # rad/s
+    ax: float = 0.0  # m/s^2, acceleration of the tank-frame origin
+    ay: float = 0.0
+    alpha: float = 0.0  # rad/s^2
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -36,44 +39,59 @@ class TankState:
         return cls(x, y, angle, 0.0, 0.0, 0.0)
 
 
-def _ramp(t: float, ramp: float) -> tuple[float, float]:
-    """The ramp factor s(t) and its derivative."""
+def _ramp(t: float, ramp: float) -> tuple[float, float, float]:
+    """The ramp factor s(t) and its first and second derivatives."""
     if ramp <= 0.0 or t >= ramp:
-        return 1.0, 0.0
+        return 1.0, 0.0, 0.0
     if t <= 0.0:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     phase = math.pi * t / ramp
-    return 0.5 * (1.0 - math.cos(phase)), 0.5 * math.pi / ramp * math.sin(phase)
+    rate = math.pi / ramp
+    return 0.5 * (1.0 - math.cos(phase)), 0.5 * rate * math.sin(phase), 0.5 * rate * rate * math.cos(phase)
 
 
-def excitation(case: Case, t: float) -> tuple[float, float]:
-    """The excitation X(t) (m for sway and heave, rad for roll) and its rate dX/dt."""
+def excitation(case: Case, t: float) -> tuple[float, float, float]:
+    """The excitation X(t) (m for sway and heave, rad for roll) and its first two time derivatives."""
     motion = case.motion
     if motion.kind == "none":
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     amplitude = math.radians(motion.amplitude) if motion.kind == "roll" else motion.amplitude
     omega = 2.0 * math.pi / motion.period
-    s, ds = _ramp(t, motion.ramp)
-    value = amplitude * s * math.sin(omega * t)
-    rate = amplitude * (ds * math.sin(omega * t) + s * omega * math.cos(omega * t))
-    return value, rate
+    s, ds, d2s = _ramp(t, motion.ramp)
+    sine, cosine = math.sin(omega * t), math.cos(omega * t)
+    value = amplitude * s * sine
+    rate = amplitude * (ds * sine + s * omega * cosine)
+    acceleration = amplitude * (d2s * sine + 2.0 * ds * omega * cosine - s * omega * omega * sine)
+    return value, rate, acceleration
 
 
 def tank_state(case: Case, t: float) -> TankState:
-    """Pose and velocity of the tank at time t."""
-    value, rate = excitation(case, t)
+    """Pose, velocity and acceleration of the tank at time t."""
+    value, rate, acceleration = excitation(case, t)
     kind = case.motion.kind
     if kind == "sway":
-        return TankState(value, 0.0, 0.0, rate, 0.0, 0.0)
+        return TankState(value, 0.0, 0.0, rate, 0.0, 0.0, acceleration, 0.0, 0.0)
     if kind == "heave":
-        return TankState(0.0, value, 0.0, 0.0, rate, 0.0)
+        return TankState(0.0, value, 0.0, 0.0, rate, 0.0, 0.0, acceleration, 0.0)
     if kind == "roll":
         cx, cy = case.roll_center
         cos_a, sin_a = math.cos(value), math.sin(value)
-        # The roll axis c stays put: origin = c - R(angle) c, and its velocity is omega z x (origin - c).
+        # The roll axis c stays put: origin o = c - R(angle) c moves on a circle about c, so its
+        # velocity is omega z x (o - c) and its acceleration alpha z x (o - c) - omega^2 (o - c).
         ox = cx - (cos_a * cx - sin_a * cy)
         oy = cy - (sin_a * cx + cos_a * cy)
-        return TankState(ox, oy, value, -rate * (oy - cy), rate * (ox - cx), rate)
+        rx, ry = ox - cx, oy - cy
+        return TankState(
+            ox,
+            oy,
+            value,
+            -rate * ry,
+            rate * rx,
+            rate,
+            -acceleration * ry - rate * rate * rx,
+            acceleration * rx - rate * rate * ry,
+            acceleration,
+        )
     return TankState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
@@ -98,3 +116,13 @@ def rigid_velocity(position: np.ndarray, state: TankState) -> np.ndarray:
     u = state.vx - state.omega * (position[:, 1] - state.y)
     v = state.vy + state.omega * (position[:, 0] - state.x)
     return np.stack([u, v], axis=1)
+
+
+def rigid_acceleration(position: np.ndarray, state: TankState) -> np.ndarray:
+    """Acceleration (M, 2) of tank-fixed points: a = a_origin + alpha z x (r - o) - omega^2 (r - o)."""
+    dx = position[:, 0] - state.x
+    dy = position[:, 1] - state.y
+    w2 = state.omega * state.omega
+    ax = state.ax - state.alpha * dy - w2 * dx
+    ay = state.ay + state.alpha * dx - w2 * dy
+    return np.stack([ax, ay], axis=1)

@@ -27,23 +27,30 @@ class NeighborList:
 
 
 @njit(cache=True)
-def _bin_particles(position, cell_size):
-    """Counting sort of particles into cells; returns the grid and the particles ordered by cell."""
+def _bin_particles(position, cell_size, active):
+    """Counting sort of the active particles into cells; returns the grid and the particles by cell."""
     n = position.shape[0]
-    x_min = position[0, 0]
-    y_min = position[0, 1]
+    first = 0
+    while not active[first]:
+        first += 1
+    x_min = position[first, 0]
+    y_min = position[first, 1]
     x_max = x_min
     y_max = y_min
     for i in range(n):
+        if not active[i]:
+            continue
         x_min = min(x_min, position[i, 0])
         x_max = max(x_max, position[i, 0])
         y_min = min(y_min, position[i, 1])
         y_max = max(y_max, position[i, 1])
     ncx = int((x_max - x_min) / cell_size) + 1
     ncy = int((y_max - y_min) / cell_size) + 1
-    cell_of = np.empty(n, np.int64)
+    cell_of = np.full(n, -1, np.int64)
     counts = np.zeros(ncx * ncy + 1, np.int64)
     for i in range(n):
+        if not active[i]:
+            continue
         cx = int((position[i, 0] - x_min) / cell_size)
         cy = int((position[i, 1] - y_min) / cell_size)
         c = cy * ncx + cx
@@ -51,9 +58,11 @@ def _bin_particles(position, cell_size):
         counts[c + 1] += 1
     cell_start = np.cumsum(counts)
     fill = cell_start[:-1].copy()
-    ordered = np.empty(n, np.int64)
+    ordered = np.empty(cell_start[-1], np.int64)
     for i in range(n):
         c = cell_of[i]
+        if c < 0:
+            continue
         ordered[fill[c]] = i
         fill[c] += 1
     return x_min, y_min, ncx, ncy, cell_start, ordered
@@ -84,25 +93,33 @@ def _scan_row(i, position, r2, x_min, y_min, cell_size, ncx, ncy, cell_start, or
 
 
 @njit(cache=True, parallel=True)
-def neighbor_csr(position, rows, radius):
-    """Neighbour lists of particles 0..rows-1 within `radius` among all particles (count, then fill)."""
-    x_min, y_min, ncx, ncy, cell_start, ordered = _bin_particles(position, radius)
+def neighbor_csr(position, rows, radius, active):
+    """Neighbour lists of particles 0..rows-1 within `radius` among all active particles (count,
+    then fill). An inactive particle (one that left the computation) has no list and is no one's
+    neighbour."""
+    x_min, y_min, ncx, ncy, cell_start, ordered = _bin_particles(position, radius, active)
     r2 = radius * radius
     counts = np.zeros(rows, np.int64)
     nothing = np.empty(0, np.int32)
     for i in prange(rows):
-        counts[i] = _scan_row(i, position, r2, x_min, y_min, radius, ncx, ncy, cell_start, ordered, nothing, 0, False)
+        if active[i]:
+            counts[i] = _scan_row(
+                i, position, r2, x_min, y_min, radius, ncx, ncy, cell_start, ordered, nothing, 0, False
+            )
     offsets = np.zeros(rows + 1, np.int64)
     offsets[1:] = np.cumsum(counts)
     indices = np.empty(offsets[rows], np.int32)
     for i in prange(rows):
-        _scan_row(i, position, r2, x_min, y_min, radius, ncx, ncy, cell_start, ordered, indices, offsets[i], True)
+        if active[i]:
+            _scan_row(i, position, r2, x_min, y_min, radius, ncx, ncy, cell_start, ordered, indices, offsets[i], True)
     return offsets, indices
 
 
-def find_neighbors(position: np.ndarray, rows: int, radius: float) -> NeighborList:
-    """Neighbour lists within `radius` (m) for particles 0..rows-1."""
-    offsets, indices = neighbor_csr(position, rows, radius)
+def find_neighbors(position: np.ndarray, rows: int, radius: float, active: np.ndarray | None = None) -> NeighborList:
+    """Neighbour lists within `radius` (m) for particles 0..rows-1 (`active`: default all)."""
+    if active is None:
+        active = np.ones(position.shape[0], np.bool_)
+    offsets, indices = neighbor_csr(position, rows, radius, active)
     return NeighborList(offsets, indices, radius)
 
 

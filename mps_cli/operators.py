@@ -17,8 +17,9 @@ DIM = 2
 
 KERNELS = {"zhang-wan": 0, "koshizuka": 1}
 """Weight functions: eq. 4, non-singular (0), and eq. 3, Koshizuka (1)."""
-GRADIENTS = {"sum": 0, "min": 1}
-"""Pressure gradients: (p_j + p_i) of eq. 5 (0), and the standard (p_j - min p) (1)."""
+GRADIENTS = {"sum": 0, "min": 1, "corrected": 2, "corrected-sum": 3}
+"""Pressure gradients: (p_j + p_i) of eq. 5 (0), the standard (p_j - min p) (1), and with the
+corrective matrix C_i^-1: of (p_j - p_i) (2) or of eq. 5's (p_j + p_i) (3)."""
 SURFACE_TESTS = {"vector": 0, "pnd": 1}
 """Free-surface tests: |F| > alpha in the n* window of eq. 15-17 (0), and n* < beta n0 (1)."""
 
@@ -220,3 +221,175 @@ def minimum_distance(position, offsets, indices, rows):
             if d < best:
                 best = d
     return best
+
+
+@njit(cache=True)
+def _solve_corrected(c11, c12, c22, gx, gy, floor):
+    """C^-1 g for the symmetric 2x2 matrix C (normalised so that a full lattice gives the identity),
+    its smallest eigenvalue first raised to `floor`.
+
+    Where the neighbourhood spans both directions (C = I inside, eigenvalues 0.74 and 1.26 on a flat
+    free surface) this is the exact inverse. Where it does not (spray with one or two neighbours,
+    C near singular) C + (floor - lambda_min) I is inverted instead: the raw gradient along the
+    neighbours' line is kept and nothing is amplified by more than 1/floor across it.
+    """
+    half_trace = 0.5 * (c11 + c22)
+    radius = math.sqrt(0.25 * (c11 - c22) ** 2 + c12 * c12)
+    lowest = half_trace - radius
+    if lowest < floor:
+        c11 += floor - lowest
+        c22 += floor - lowest
+    det = c11 * c22 - c12 * c12
+    return (c22 * gx - c12 * gy) / det, (c11 * gy - c12 * gx) / det
+
+
+@njit(cache=True, parallel=True)
+def corrected_gradient(position, p, offsets, indices, rows, kernel, re, floor, ghost, ghost_gradient, sum_form):
+    """Pressure gradient with the corrective matrix (Khayyer & Gotoh 2011; Randles & Libersky 1996):
+
+    <grad p>_i = C_i^-1 D/N_i sum_j (p_j - p_i)/r_ij^2 (r_j - r_i) w_ij,
+    C_i = D/N_i sum_j w_ij (r_j - r_i) (x) (r_j - r_i) / r_ij^2,   N_i = sum_j w_ij.
+
+    Exact for a linear field on any neighbourhood that spans the plane, however strained. N_i
+    cancels in C^-1 g; it only scales C so that `floor` (see `_solve_corrected`) reads the same at
+    every density. With `sum_form`, (p_j + p_i) of eq. 5 replaces (p_j - p_i): the extra 2 p_i
+    sum_j r_ij w_ij / r_ij^2 vanishes on any point-symmetric neighbourhood (an affinely strained
+    lattice among them) and pushes particles apart where they cluster.
+
+    A neighbour flagged `ghost` (a dry wall particle, a dummy behind one) carries no pressure of
+    its own; it is the field extended past the wall, p_j - p_i = G_j . r_ij with G_j = rho (g - a_wall)
+    (see ppe.neumann_ghost_term). At p = 0 it would pull the liquid next to it toward the wall.
+    """
+    grad = np.zeros((rows, 2))
+    re2 = re * re
+    for i in prange(rows):
+        xi = position[i, 0]
+        yi = position[i, 1]
+        base = -p[i] if sum_form else p[i]
+        gx = 0.0
+        gy = 0.0
+        c11 = 0.0
+        c12 = 0.0
+        c22 = 0.0
+        total = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
+            r2 = dx * dx + dy * dy
+            if r2 >= re2 or r2 == 0.0:
+                continue
+            w = weight(kernel, math.sqrt(r2), re)
+            total += w
+            w /= r2
+            if ghost[j]:
+                c = (ghost_gradient[j, 0] * dx + ghost_gradient[j, 1] * dy + p[i] - base) * w
+            else:
+                c = (p[j] - base) * w
+            gx += c * dx
+            gy += c * dy
+            c11 += w * dx * dx
+            c12 += w * dx * dy
+            c22 += w * dy * dy
+        if total <= 0.0:
+            continue
+        scale = DIM / total
+        grad[i, 0], grad[i, 1] = _solve_corrected(c11 * scale, c12 * scale, c22 * scale, gx * scale, gy * scale, floor)
+    return grad
+
+
+@njit(cache=True, parallel=True)
+def shifting_displacement(
+    position, velocity, surface, offsets, indices, rows, kernel, re, n0, coefficient, dt, l0, cap, max_shift, sparse
+):
+    """Particle shifting (Lind et al. 2012; Skillen et al. 2013), in MPS form:
+
+    dr_i = -D_i grad C_i,   grad C_i = D/n0 sum_j (r_j - r_i)/r_ij^2 w_ij,   D_i = min(A l0 |u_i| dt, cap l0^2).
+
+    grad C, the MPS gradient of the concentration n/n0, vanishes on any point-symmetric
+    neighbourhood (a regular or affinely strained lattice), so shifting leaves the flow's own
+    strain alone and moves a particle from crowded to sparse places by a part of the distance it
+    travels. It is an explicit diffusion of the concentration; `cap` keeps its step stable (at 0.1 a
+    step undoes 17 % of an isolated particle's offset). A free-surface particle keeps only the part
+    along the surface: dr -= (dr . n) n, n = F/|F| its outward normal, so the surface is not diffused
+    outward (Lind et al. 2012). Spray (n < sparse n0) is not shifted; no shift exceeds max_shift.
+    """
+    shift = np.zeros((rows, 2))
+    re2 = re * re
+    for i in prange(rows):
+        xi = position[i, 0]
+        yi = position[i, 1]
+        gx = 0.0
+        gy = 0.0
+        fx = 0.0
+        fy = 0.0
+        n = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
+            r2 = dx * dx + dy * dy
+            if r2 >= re2 or r2 == 0.0:
+                continue
+            r = math.sqrt(r2)
+            w = weight(kernel, r, re)
+            n += w
+            gx += dx / r2 * w
+            gy += dy / r2 * w
+            fx -= dx / r * w
+            fy -= dy / r * w
+        if n < sparse * n0:
+            continue
+        speed = math.hypot(velocity[i, 0], velocity[i, 1])
+        diffusion = min(coefficient * l0 * speed * dt, cap * l0 * l0)
+        sx = -diffusion * DIM / n0 * gx
+        sy = -diffusion * DIM / n0 * gy
+        if surface[i]:
+            norm = math.hypot(fx, fy)
+            if norm > 0.0:
+                along = (sx * fx + sy * fy) / norm
+                sx -= along * fx / norm
+                sy -= along * fy / norm
+        length = math.hypot(sx, sy)
+        if length > max_shift:
+            sx *= max_shift / length
+            sy *= max_shift / length
+        shift[i, 0] = sx
+        shift[i, 1] = sy
+    return shift
+
+
+@njit(cache=True, parallel=True)
+def viscous_acceleration(position, velocity, offsets, indices, nf, kernel, re, n0_laplacian, lam, nu, nu_fluid, gx, gy):
+    """Explicit acceleration of the fluid particles (eq. 9): gravity plus two viscous terms,
+
+    nu <lap u>_i over all neighbours (walls and dummies move with the tank: no slip), and
+    nu_fluid <lap u>_i over fluid neighbours only, the numerical viscosity that damps motion at the
+    particle scale without adding wall friction; <lap u> is eq. 7 per component.
+    """
+    acceleration = np.zeros((nf, 2))
+    scale = 2.0 * DIM / (n0_laplacian * lam)
+    re2 = re * re
+    for i in prange(nf):
+        ax = 0.0
+        ay = 0.0
+        fx = 0.0
+        fy = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            r2 = dx * dx + dy * dy
+            if r2 >= re2:
+                continue
+            w = weight(kernel, math.sqrt(r2), re)
+            du = (velocity[j, 0] - velocity[i, 0]) * w
+            dv = (velocity[j, 1] - velocity[i, 1]) * w
+            ax += du
+            ay += dv
+            if j < nf:
+                fx += du
+                fy += dv
+        acceleration[i, 0] = gx + scale * (nu * ax + nu_fluid * fx)
+        acceleration[i, 1] = gy + scale * (nu * ay + nu_fluid * fy)
+    return acceleration

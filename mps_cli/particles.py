@@ -28,6 +28,12 @@ class Particles:
     kind: np.ndarray  # (N,) int8, FLUID / WALL / DUMMY
     surface: np.ndarray  # (N,) bool, free-surface flag of the last step
     body_position: np.ndarray  # (N, 2) float64, m, tank coordinates of wall and dummy particles
+    escape_time: np.ndarray  # (N,) float64, s, when a fluid particle left the computation; NaN: never
+
+    @property
+    def active(self) -> np.ndarray:
+        """(N,) bool: the particles still in the computation (all but escaped fluid)."""
+        return np.isnan(self.escape_time)
 
     @property
     def count(self) -> int:

@@ -10,8 +10,16 @@ Laplacian of eq. 7 the equation lap p_i = s_i becomes, after multiplying by -n0 
 
 A free-surface particle is Dirichlet (p = 0): its row becomes p_i = 0 and its column drops out of
 the other rows while its weight stays on their diagonal, so the matrix is symmetric positive
-definite wherever every connected group of unknowns touches the surface. Dummy particles are not
-unknowns and their terms are left out of the Laplacian: a zero normal gradient behind the wall.
+definite wherever every connected group of unknowns touches the surface.
+
+Walls, two ways. The paper's: dummy particles are not unknowns and their terms are left out, a
+zero normal gradient behind the wall, while the wall enters through the jump of u* at the wall in
+the divergence. Neumann (`method.dummy_pressure = "neumann"`): dummies and dry wall particles are
+ghosts that carry the pressure extended past the wall with the gradient the wall imposes
+(`neumann_ghost_term`), and the divergence sees the walls with the same predicted velocity as the
+fluid; then hydrostatics satisfies every row exactly. The free surface, two ways: the rows below it
+left truncated (the paper), or closed with the missing neighbours as a linear field that vanishes at
+the surface (`assemble_csr`, `closure`).
 """
 
 from __future__ import annotations
@@ -48,12 +56,15 @@ def _row_counts(position, offsets, indices, m, dirichlet, re):
 
 
 @njit(cache=True, parallel=True)
-def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale):
+def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale, dry, ghosts, closure):
     """CSR arrays (indptr, columns, values) of the matrix sum_j w_ij (p_i - p_j) described above.
 
     `kappa` is the quasi-compressible term added to the diagonal of every non-Dirichlet row (see
     `compressibility_kappa`); `dirichlet_scale` is the diagonal of a Dirichlet row (the equation
-    is p_i = 0 whatever it is).
+    is p_i = 0 whatever it is). With `ghosts`, a dry wall particle (`dry`: a Dirichlet wall, or a
+    dummy behind one) is a Neumann ghost like the dummies (see `neumann_ghost_term`) instead of a
+    neighbour at p = 0. With `closure`, the neighbours missing beyond a free surface are closed
+    as a linear field (below).
     """
     counts = _row_counts(position, offsets, indices, m, dirichlet, re)
     indptr = np.zeros(m + 1, np.int64)
@@ -70,21 +81,45 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             continue
         diagonal = 0.0
         fill = start + 1
+        mx = 0.0  # first moment of every neighbour present, ghosts included
+        my = 0.0
+        wet_x = 0.0  # ... and of the wet ones only
+        wet_y = 0.0
+        nearest_surface = np.inf
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
-            if j >= m:
-                continue
             dx = position[j, 0] - position[i, 0]
             dy = position[j, 1] - position[i, 1]
             r2 = dx * dx + dy * dy
             if r2 >= re * re:  # the same test as _row_counts, so the counts match
                 continue
             w = weight(kernel, math.sqrt(r2), re)
+            mx += w * dx
+            my += w * dy
+            if not dry[j]:
+                wet_x += w * dx
+                wet_y += w * dy
+            if j >= m or (ghosts and dry[j]):
+                continue  # a ghost: its term is on the right-hand side, or (no ghosts) left out
             diagonal += w
             if not dirichlet[j]:
                 columns[fill] = j
                 values[fill] = -w
                 fill += 1
+            elif not dry[j] and r2 < nearest_surface:
+                nearest_surface = r2
+        wet = math.sqrt(wet_x * wet_x + wet_y * wet_y)
+        if closure and nearest_surface < np.inf and wet > 0.0:
+            # The neighbours missing beyond a free surface, as the linear field that vanishes there,
+            # p_j = p_i (1 - n . r_ij / d_i): n the outward normal, d_i the distance to the nearest
+            # free-surface particle. A full lattice's first moment is zero, so the missing ones have
+            # -M_i (M_i = sum of w r_ij over the neighbours present, ghosts included), and their
+            # terms w (p_i - p_j) add up to -p_i (n . M_i) / d_i: a diagonal term, the matrix stays
+            # symmetric. n = -W/|W| with W the moment of the wet neighbours alone: dry walls above
+            # a waterline fill the kernel but say nothing about where the free surface is.
+            along = -(wet_x * mx + wet_y * my) / wet
+            if along < 0.0:
+                diagonal -= along / math.sqrt(nearest_surface)
         values[start] = diagonal + kappa
         # Sorted columns let scipy and pyamg use the row as it is, without a copy.
         order = np.argsort(columns[start:fill])
@@ -104,6 +139,39 @@ def source_vector(n_star, div_star, p_previous, dirichlet, m, n0, n0_laplacian, 
         s = (1.0 - gamma) * density / dt * div_star[i] - gamma * density / (dt * dt) * (n_star[i] - n0) / n0
         b[i] = scale * s + kappa * p_previous[i]
     return b
+
+
+@njit(cache=True, parallel=True)
+def neumann_ghost_term(position, offsets, indices, m, dirichlet, kernel, re, ghost_gradient, dry):
+    """Right-hand-side term of the Neumann ghosts of each row: dummies and dry wall particles.
+
+    Row i sees a ghost j at p_j = p_i + G_j . (r_j - r_i), the pressure extended past the wall with
+    the gradient the wall imposes, G_j = rho (g - a_wall) (the normal momentum balance at a wall
+    that moves with acceleration a_wall). Its term w_ij (p_i - p_j) in sum_j w_ij (p_i - p_j) is then
+    known, -w_ij G_j . (r_j - r_i), and moves to the right-hand side: the matrix keeps its symmetry,
+    and a hydrostatic field satisfies every row next to a wall exactly (with dummies left out, the
+    rows see a zero normal gradient behind the wall instead). Along a straight wall the tangential
+    part of G_j, which the true field need not share, cancels between ghosts on either side.
+    """
+    ghost = np.zeros(m)
+    re2 = re * re
+    for i in prange(m):
+        if dirichlet[i]:
+            continue
+        total = 0.0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if j < m and not dry[j]:
+                continue
+            dx = position[j, 0] - position[i, 0]
+            dy = position[j, 1] - position[i, 1]
+            r2 = dx * dx + dy * dy
+            if r2 >= re2:
+                continue
+            w = weight(kernel, math.sqrt(r2), re)
+            total += w * (ghost_gradient[j, 0] * dx + ghost_gradient[j, 1] * dy)
+        ghost[i] = total
+    return ghost
 
 
 def compressibility_kappa(sound_speed: float, n0_laplacian: float, lam: float, dt: float) -> float:
@@ -131,9 +199,16 @@ def build_matrix(
     re: float,
     kappa: float = 0.0,
     dirichlet_scale: float = 1.0,
+    dry: np.ndarray | None = None,
+    ghosts: bool = False,
+    closure: bool = False,
 ) -> sp.csr_matrix:
-    """The SPD pressure matrix as a scipy CSR matrix with sorted column indices."""
-    indptr, columns, values = assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale)
+    """The SPD pressure matrix as a scipy CSR matrix with sorted column indices (`assemble_csr`)."""
+    if dry is None:
+        dry = np.zeros(position.shape[0], np.bool_)
+    indptr, columns, values = assemble_csr(
+        position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale, dry, ghosts, closure
+    )
     matrix = sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
     matrix.has_sorted_indices = True
     return matrix

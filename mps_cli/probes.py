@@ -5,9 +5,12 @@ within `radius` of the probe point (fixed in the tank frame),
 
     P = sum_j w(r_pj) p_j / sum_j w(r_pj),   w the non-singular weight of eq. 4 with r_e = radius,
 
-so a probe on a wall averages the wall particles on it and the fluid next to it, the way a
-transducer of finite face averages the load on it. Free-surface particles enter with their p = 0.
-With no fluid particle within the radius the probe is dry and reads 0.
+over the fluid and wall particles (`average = "all"`), or over the wall particles only
+(`"wall"`: the face of a transducer on the wall, which the fluid above it does not load). The
+default `"auto"` is "wall" for a probe on a wall line and "all" elsewhere: averaged with the fluid
+within 2.1 l0, a floor probe reads rho g (h - y_mean) with y_mean the weighted height of that fluid,
+1 % low in 6 cm of water at l0 = 3 mm. Free-surface particles enter with their p = 0. With no fluid
+particle within the radius the probe is dry and reads 0.
 
 Elevation probe (m): the height, in tank coordinates, of the highest fluid particle within one
 spacing of the probe's x that has at least two fluid neighbours within 1.5 spacings, so that
@@ -26,7 +29,7 @@ import numpy as np
 from mps_cli.case import Case
 from mps_cli.motion import TankState, to_inertial, to_tank
 from mps_cli.operators import KERNELS, weight
-from mps_cli.particles import FLUID, Particles
+from mps_cli.particles import FLUID, WALL, Particles
 
 _NONSINGULAR = KERNELS["zhang-wan"]
 
@@ -38,15 +41,35 @@ class ProbeSpec:
     position: tuple[float, float]  # m, tank coordinates
     radius: float  # m
     time_window: float  # s
+    wall_only: bool = False  # average the wall particles only (a probe on the tank boundary)
 
     @property
     def units(self) -> str:
         return "Pa" if self.kind == "pressure" else "m"
 
 
+def on_boundary(case: Case, position: tuple[float, float]) -> bool:
+    """Whether a point (tank coordinates) lies on a wall line of the tank, within l0 / 2."""
+    x, y = position
+    half, length, height = 0.5 * case.particles.spacing, case.tank.length, case.tank.height
+    side = (abs(x) <= half or abs(x - length) <= half) and y <= height + half
+    floor_or_ceiling = abs(y) <= half or (case.tank.closed and abs(y - height) <= half)
+    return side or floor_or_ceiling
+
+
 def probe_specs(case: Case) -> list[ProbeSpec]:
     l0 = case.particles.spacing
-    return [ProbeSpec(p.name, p.kind, p.position, p.radius * l0, p.time_window) for p in case.probes]
+    return [
+        ProbeSpec(
+            p.name,
+            p.kind,
+            p.position,
+            p.radius * l0,
+            p.time_window,
+            p.average == "wall" or (p.average == "auto" and on_boundary(case, p.position)),
+        )  # fmt: skip
+        for p in case.probes
+    ]
 
 
 def pressure_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_active: int) -> float:
@@ -57,6 +80,10 @@ def pressure_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_active
     near = np.flatnonzero(r < spec.radius)
     if near.size == 0 or not np.any(particles.kind[near] == FLUID):
         return 0.0
+    if spec.wall_only:
+        near = near[particles.kind[near] == WALL]
+        if near.size == 0:
+            return 0.0
     w = np.array([weight(_NONSINGULAR, float(x), spec.radius) for x in r[near]])
     total = w.sum()
     return float((w * particles.pressure[near]).sum() / total) if total > 0.0 else 0.0
@@ -95,6 +122,13 @@ class ProbeRecorder:
         self.interval = case.output.probe_interval
         self._next = self.interval  # samples at t = k * interval, k >= 1 (every step if 0)
         self._history = {s.name: deque() for s in self.specs}
+
+    @property
+    def next_sample_time(self) -> float:
+        """When the next stored sample is due (infinity with no probes or a sample every step)."""
+        if not self.specs or self.interval <= 0:
+            return float("inf")
+        return self._next
 
     def values(self, particles: Particles, tank: TankState) -> dict[str, float]:
         out = {}

@@ -29,6 +29,9 @@ class Progress:
     steps: int
     steps_per_second: float
     eta_seconds: float
+    dt: float = 0.0  # s, the last step
+    ms_per_step: float = 0.0
+    escaped: int = 0  # fluid particles that left the computation
 
 
 @dataclass(frozen=True)
@@ -87,7 +90,20 @@ def diagnostics_row(stats: StepStats, wall_seconds: float) -> dict[str, float]:
         "max_courant": stats.max_courant,
         "n_surface": stats.n_surface,
         "volume_ratio": stats.volume_ratio,
+        "n_escaped": stats.n_escaped,
         "wall_seconds": wall_seconds,
+    }
+
+
+def time_step_attributes(case: Case) -> dict[str, float | str]:
+    """How the run's time step is chosen, for the file's root attributes."""
+    if case.dt is not None:
+        return {"time_step": "fixed", "dt": case.dt}
+    return {
+        "time_step": "adaptive",
+        "courant": case.time.courant,
+        "force_factor": case.time.force_factor,
+        "dt_max": case.time.dt_max,
     }
 
 
@@ -123,13 +139,15 @@ def run_case(
             "n0_laplacian": constants.n0_laplacian,
             "lambda": constants.lam,
             "spacing": case.particles.spacing,
-            "dt": case.dt,
+            **time_step_attributes(case),
             **{f"count_{k}": v for k, v in counts.items()},
         },
     )
     end = case.time.end
-    dt = case.dt
     frame_interval = case.output.frame_interval
+    adaptive = case.dt is None
+    # Times within half the smallest sensible step of an event count as that event.
+    slack = 0.5 * (case.dt if case.dt is not None else case.time.dt_min)
     phase_seconds = dict.fromkeys((*PHASES, "probes", "output"), 0.0)
     cg_total = 0
     status, message = "completed", ""
@@ -138,32 +156,38 @@ def run_case(
     next_frame = frame_interval
     writer.write_frame(0.0, solver.tank.pose, frame_state(solver, case.output.fields))
     keep_final_state = False
+    escaped = 0
     with _stop_requests() as stop_requests:
         try:
-            while solver.time < end - 0.5 * dt:
+            while solver.time < end - slack:
                 if stop_requests:
                     status = "interrupted"
                     message = f"interrupted by {stop_requests[0]} at t = {solver.time:.5f} s"
                     break
                 step_started = time.perf_counter()
-                stats = solver.step()
+                # An adaptive step ends exactly on the next frame or probe time.
+                until = min(next_frame, recorder.next_sample_time, end) if adaptive else None
+                stats = solver.step(until)
                 for phase, seconds in stats.seconds.items():
                     phase_seconds[phase] += seconds
                 cg_total += stats.cg_iterations
                 clock = time.perf_counter()
-                sample = recorder.record(solver.time, dt, particles, solver.tank)
+                sample = recorder.record(solver.time, stats.dt, particles, solver.tank)
                 if sample is not None:
                     writer.add_probe_sample(solver.time, sample)
                 phase_seconds["probes"] += time.perf_counter() - clock
                 clock = time.perf_counter()
                 writer.add_diagnostics(diagnostics_row(stats, clock - step_started))
-                if solver.time >= next_frame - 0.5 * dt:
+                if stats.n_escaped != escaped:
+                    escaped = stats.n_escaped
+                    writer.set_escape_times(particles.escape_time)
+                if solver.time >= next_frame - slack:
                     writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
                     next_frame += frame_interval
                 phase_seconds["output"] += time.perf_counter() - clock
                 if progress is not None and clock - last_report >= progress_interval:
                     last_report = clock
-                    progress(_progress(solver, end, dt, started, clock))
+                    progress(_progress(solver, end, stats, started, clock))
         except SimulationError as error:
             status, message = "diverged", str(error)
             keep_final_state = True  # the last frame shows where it went wrong
@@ -176,11 +200,15 @@ def run_case(
             raise
         finally:
             wall = time.perf_counter() - started
-            if status == "completed" and progress is not None:
-                progress(_progress(solver, end, dt, started, time.perf_counter()))
+            if status == "completed" and progress is not None and solver.steps:
+                progress(_progress(solver, end, None, started, time.perf_counter()))
             if keep_final_state:
                 writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
-            writer.finish(status, message, {"wall_seconds": wall, "steps": solver.steps})
+            writer.finish(
+                status,
+                message,
+                {"wall_seconds": wall, "steps": solver.steps, "escaped": int(np.count_nonzero(~particles.active))},
+            )
     return RunResult(
         status=status,
         message=message,
@@ -194,11 +222,21 @@ def run_case(
     )
 
 
-def _progress(solver: Solver, end: float, dt: float, started: float, now: float) -> Progress:
+def _progress(solver: Solver, end: float, stats: StepStats | None, started: float, now: float) -> Progress:
     elapsed = max(now - started, 1e-9)
     rate = solver.steps / elapsed
-    remaining = max(end - solver.time, 0.0) / dt
-    return Progress(solver.time, end, solver.steps, rate, remaining / rate if rate > 0 else float("inf"))
+    simulated_rate = solver.time / elapsed  # simulated s per wall s: an adaptive step varies
+    eta = max(end - solver.time, 0.0) / simulated_rate if simulated_rate > 0 else float("inf")
+    return Progress(
+        time=solver.time,
+        end=end,
+        steps=solver.steps,
+        steps_per_second=rate,
+        eta_seconds=eta,
+        dt=solver.dt,
+        ms_per_step=1e3 / rate if rate > 0 else float("inf"),
+        escaped=stats.n_escaped if stats is not None else int(np.count_nonzero(~solver.particles.active)),
+    )
 
 
 def kernels_cached() -> bool:

@@ -1,16 +1,20 @@
-"""One time step of the improved MPS (Zhang & Wan 2012, eq. 9-17). No file I/O, never sees TOML.
+"""One time step of the MPS method (Zhang & Wan 2012, eq. 9-17, and the consistent variants of
+DESIGN.md section 1b). No file I/O, never sees TOML.
 
+    dt   chosen from a Courant, force, viscous (and, for the sum gradients, pressure) condition,
+         or fixed by the case
     u*   = u^n + dt (nu lap u^n + g)                  explicit viscosity and gravity (eq. 9)
     r*   = r^n + dt u*                                (eq. 10)
     walls and dummies take the tank pose at t^{n+1}
-    n*, F, surface flags at r*                        (eq. 6, 15-17)
+    n*, F, surface flags and div u* at r*             (eq. 6, 15-17)
     lap p^{n+1} = mixed source of eq. 14              pressure Poisson equation
     u^{n+1} = u* - dt/rho grad p^{n+1}                (eq. 12)
-    r^{n+1} = r^n + dt u^{n+1} = r* + dt (u^{n+1} - u*)   (eq. 13)
+    r^{n+1} = r^n + dt u^{n+1} = r* + dt (u^{n+1} - u*)   (eq. 13), then particle shifting
 
-The neighbour list is built once per step at r^n with the Laplacian radius; the operators at r*
-recompute distances, so a pair that comes within r_e during the explicit move is only missed if it
-was farther than the Laplacian radius (4 l0) before it, far beyond one step's travel.
+The neighbour list is built once per step at r^n, with a radius of the largest kernel radius plus
+a skin of half a spacing, so that a pair that comes within r_e during the explicit move is still
+in it. A fluid particle that leaves the domain leaves the computation: it keeps its last position,
+is no longer anyone's neighbour, and its escape time is recorded.
 """
 
 from __future__ import annotations
@@ -31,21 +35,34 @@ from mps_cli.operators import (
     SURFACE_TESTS,
     classify_surface,
     collision_guard,
+    corrected_gradient,
     density_surface_divergence,
     gradient,
-    laplacian_vector,
+    shifting_displacement,
+    viscous_acceleration,
 )
 from mps_cli.particles import DUMMY, FLUID, WALL, Particles
+from mps_cli.ppe import (
+    SOLVERS,
+    PressureSolver,
+    build_matrix,
+    compressibility_kappa,
+    neumann_ghost_term,
+    source_vector,
+)
 
 if TYPE_CHECKING:
     from mps_cli.geometry import LatticeConstants
-from mps_cli.ppe import SOLVERS, PressureSolver, build_matrix, compressibility_kappa, source_vector
 
 PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_solve", "correction")
 
+NEIGHBOR_SKIN = 0.5  # l0 beyond the largest kernel radius, for the explicit move within a step
+VISCOUS_LIMIT = 0.125  # dt <= 0.125 l0^2 / nu, the explicit viscous step's stability bound
+BLOWUP_MINIMUM = 5  # particles: fewer leaving or outrunning at once is never a blow-up
+
 
 class SimulationError(RuntimeError):
-    """The simulation cannot go on (NaN, a particle left the tank, the PPE did not converge)."""
+    """The simulation cannot go on (NaN, a blow-up, the PPE did not converge, the step collapsed)."""
 
 
 @dataclass(frozen=True)
@@ -58,6 +75,7 @@ class StepStats:
     n_surface: int  # fluid particles flagged as free surface
     volume_ratio: float  # mean n*/n0 of the interior (non-surface) fluid particles
     hierarchy_rebuilt: bool
+    n_escaped: int = 0  # fluid particles that have left the computation so far
     seconds: dict[str, float] = field(default_factory=dict)  # wall time per phase
 
 
@@ -76,6 +94,14 @@ class MethodScalars:
     beta_low: float
     collision_distance: float  # m
     collision_restitution: float
+    neumann: bool  # walls as Neumann ghosts (method.dummy_pressure = "neumann")
+    closure: bool  # free-surface rows closed (method.surface_closure)
+    correction_floor: float
+    shifting: float
+    shift_cap: float
+    shift_limit: float  # m
+    numerical_viscosity: float  # m^2/s
+    neighbor_radius: float  # m
 
     @classmethod
     def from_case(cls, case: Case) -> MethodScalars:
@@ -92,7 +118,23 @@ class MethodScalars:
             beta_low=m.beta_low,
             collision_distance=m.collision_distance * l0,
             collision_restitution=m.collision_restitution,
+            neumann=m.dummy_pressure == "neumann",
+            closure=m.surface_closure,
+            correction_floor=m.correction_floor,
+            shifting=m.shifting,
+            shift_cap=m.shift_cap,
+            shift_limit=m.shift_limit * l0,
+            # alpha l0 sqrt(g l0): it damps the particle scale (k = pi / l0) at alpha pi^2 sqrt(g / l0),
+            # the rate at which gravity drives motion at that scale, at every spacing.
+            numerical_viscosity=m.numerical_viscosity * l0 * math.sqrt(case.fluid.gravity * l0),
+            neighbor_radius=max(m.re_laplacian, m.re_pnd + NEIGHBOR_SKIN) * l0,
         )
+
+    @property
+    def pressure_stiff(self) -> bool:
+        """A gradient with the p_i of eq. 5 acts like a spring of stiffness ~ p / (rho l0^2): it
+        limits the step to dt ~ 0.3 l0 sqrt(rho / p_max) (measured in still water, issue 8)."""
+        return self.gradient in (GRADIENTS["sum"], GRADIENTS["corrected-sum"])
 
 
 def nearest_wall(particles: Particles) -> np.ndarray:
@@ -127,26 +169,30 @@ class Solver:
         self.dummy_wall = nearest_wall(particles)
         self.time = 0.0
         self.steps = 0
-        self.dt = case.dt
+        self.fixed_dt = case.dt
+        self.dt = case.dt if case.dt is not None else case.time.dt_max  # the last step's
         self.gravity = np.array([0.0, -case.fluid.gravity])
-        engine = SOLVERS[case.solver.engine]
         solver_settings = case.solver
-        self.ppe: PressureSolver = engine(
+        self.ppe: PressureSolver = SOLVERS[solver_settings.engine](
             solver_settings.tolerance, solver_settings.max_iterations, solver_settings.hierarchy_reuse
         )
         self.neighbors: NeighborList | None = None
-        self._bounds = self._tank_bounds()
+        self._bounds = self._domain()
         self.wall_guard = case.method.wall_guard * case.particles.spacing
-        self.kappa = compressibility_kappa(case.method.sound_speed, constants.n0_laplacian, constants.lam, self.dt)
+        # rho (g - a_wall) at walls and dummies: the pressure gradient a wall imposes on the liquid.
+        self._ghost_gradient = np.zeros((particles.count, 2))
+        self._max_acceleration = case.fluid.gravity  # m/s^2, fluid particles, the last step's
+        self._blowup = max(BLOWUP_MINIMUM, math.ceil(solver_settings.blowup_fraction * self.n_fluid))
         self._place_tank(0.0)
 
     # ---- helpers ----
 
-    def _tank_bounds(self) -> tuple[float, float, float, float]:
-        """The region (tank coordinates) a fluid particle may occupy: inside the outermost layer."""
-        tank, layers = self.case.tank, self.case.particles.wall_layers + self.case.particles.dummy_layers
+    def _domain(self) -> tuple[float, float, float, float]:
+        """The region (tank coordinates) a fluid particle may occupy: the tank and its wall layers,
+        and above an open tank twice the tank's size again (spray may fall back)."""
+        tank, layers = self.case.tank, self.case.particles.wall_layers + self.case.dummy_layers
         margin = layers * self.case.particles.spacing
-        top = tank.height + margin if tank.closed else 2.0 * tank.height + margin
+        top = tank.height + margin if tank.closed else tank.height + 2.0 * max(tank.length, tank.height)
         return (-margin, tank.length + margin, -margin, top)
 
     def _place_tank(self, t: float) -> motion.TankState:
@@ -167,6 +213,13 @@ class Solver:
             p.pressure[self.dummies] = 0.0
             return
         wall_p = p.pressure[self.dummy_wall]
+        if choice == "neumann":
+            # The wall's pressure extended by G . (r_d - r_wall); behind a dry wall there is nothing
+            # to extend (the gradient treats those dummies as ghosts, this value is for output).
+            offset = p.position[self.dummies] - p.position[self.dummy_wall]
+            extra = (self._ghost_gradient[self.dummies] * offset).sum(axis=1)
+            p.pressure[self.dummies] = np.where(p.surface[self.dummy_wall], 0.0, wall_p + extra)
+            return
         if choice == "hydrostatic":
             # Extend the wall's pressure by rho g times the depth of the dummy below it, where wet.
             drop = p.position[self.dummy_wall, 1] - p.position[self.dummies, 1]
@@ -174,12 +227,63 @@ class Solver:
             wall_p = np.where(wall_p > 0.0, np.maximum(wall_p + extra, 0.0), 0.0)
         p.pressure[self.dummies] = wall_p
 
+    def next_dt(self, until: float | None = None) -> float:
+        """The step to take now: the case's fixed step, or the adaptive one, shortened so that the
+        step ends at `until` (a frame or probe time) rather than just past it.
+
+        Adaptive (DESIGN.md 1b): dt = min(C l0 / |u|max, C_f sqrt(l0 / |a|max), C l0 sqrt(rho / p_max)),
+        the last only for the pressure-stiff sum gradients, at most 0.125 l0^2 / nu and time.dt_max.
+        |u|max covers the walls too, |a|max is at least g.
+        """
+        if self.fixed_dt is not None:
+            return self.fixed_dt
+        case, l0 = self.case, self.case.particles.spacing
+        courant = case.time.courant
+        p, nf = self.particles, self.n_fluid
+        active = p.active[:nf]
+        speeds = np.sqrt((p.velocity[:nf][active] ** 2).sum(axis=1))
+        speed = max(float(speeds.max()) if speeds.size else 0.0, float(np.abs(p.velocity[nf:]).max(initial=0.0)))
+        limits = {"dt_max": case.time.dt_max}
+        if speed > 0.0:
+            limits["courant"] = courant * l0 / speed
+        # The force condition resolves the particle-scale surface waves (omega^2 = g pi / l0). Free
+        # sloshing at 6 mm, 0.2 sqrt(l0/g): decay 0.41/s, 3.6 % compression; 0.08: period -2.0 %;
+        # 0.05: -1.4 %, decay 0.057/s, as at dt = 5e-4 s (docs/validation.md).
+        limits["force"] = case.time.force_factor * math.sqrt(l0 / max(self._max_acceleration, 1e-12))
+        nu = case.fluid.viscosity + self.scalars.numerical_viscosity
+        if nu > 0.0:
+            limits["viscous"] = VISCOUS_LIMIT * l0 * l0 / nu
+        if self.scalars.pressure_stiff:
+            p_max = float(p.pressure[:nf][active].max(initial=0.0))
+            if p_max > 0.0:
+                limits["pressure"] = courant * l0 * math.sqrt(case.fluid.density / p_max)
+        dt = min(limits.values())
+        if dt < case.time.dt_min:
+            reason = min(limits, key=limits.get)
+            raise SimulationError(
+                f"the adaptive time step fell to {dt:.3g} s at t = {self.time:.5f} s, below time.dt_min = "
+                f"{case.time.dt_min:g} s (limited by the {reason} condition: fastest particle {speed:.3g} m/s, "
+                f"largest acceleration {self._max_acceleration:.3g} m/s^2)"
+            )
+        if until is not None:
+            remaining = until - self.time
+            if remaining <= dt * (1.0 + 1e-9):
+                dt = remaining
+            elif remaining < 2.0 * dt:
+                dt = 0.5 * remaining  # two even steps rather than a full one and a sliver
+        return dt
+
     # ---- the step ----
 
-    def step(self) -> StepStats:
+    def step(self, until: float | None = None) -> StepStats:
         p, s, c = self.particles, self.scalars, self.constants
-        nf, m, dt = self.n_fluid, self.n_active, self.dt
+        nf, m = self.n_fluid, self.n_active
+        dt = self.next_dt(until)
+        rho = self.case.fluid.density
         pos, vel = p.position, p.velocity
+        active = p.active
+        escaped = np.flatnonzero(~active[:nf])
+        frozen = pos[escaped].copy()
         seconds: dict[str, float] = {}
         clock = time.perf_counter()
 
@@ -189,57 +293,59 @@ class Solver:
             seconds[phase] = now - clock
             clock = now
 
-        nl = find_neighbors(pos, m, s.re_laplacian)
+        nl = find_neighbors(pos, m, s.neighbor_radius, active)
         self.neighbors = nl
         lap("neighbors")
 
         # Explicit viscosity and gravity on fluid particles (eq. 9-10).
-        nu = self.case.fluid.viscosity
-        if nu > 0.0:
-            visc = laplacian_vector(
-                pos, vel, nl.offsets, nl.indices, nf, s.kernel, s.re_laplacian, c.n0_laplacian, c.lam
-            )
-            vel[:nf] += dt * (nu * visc + self.gravity)
-        else:
-            vel[:nf] += dt * self.gravity
+        acceleration = viscous_acceleration(
+            pos, vel, nl.offsets, nl.indices, nf, s.kernel, s.re_laplacian, c.n0_laplacian, c.lam,
+            self.case.fluid.viscosity, s.numerical_viscosity, self.gravity[0], self.gravity[1],
+        )  # fmt: skip
+        vel[:nf] += dt * acceleration
+        vel[escaped] = 0.0
         pos[:nf] += dt * vel[:nf]
+        pos[escaped] = frozen
+        if s.neumann:
+            # Walls and dummies as the projection sees them: predicted like the fluid, u_w^n + g dt.
+            # G = rho (u_pred - u_w^{n+1}) / dt = rho (g - a_wall) is then the normal pressure gradient
+            # that stops the liquid at the wall (see ppe.neumann_ghost_term).
+            predicted = vel[nf:] + dt * self.gravity
         self._place_tank(self.time + dt)
+        if s.neumann:
+            self._ghost_gradient[nf:] = rho / dt * (predicted - vel[nf:])
+            div_velocity = vel.copy()
+            div_velocity[nf:] = predicted
+        else:
+            div_velocity = vel
         lap("explicit")
 
         # Number density, surface flags and velocity divergence at r* (eq. 6, 14-17).
         n_star, f, div_star, count = density_surface_divergence(
-            pos, vel, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0
+            pos, div_velocity, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0
         )
         surface = classify_surface(
             n_star, f, count, m, s.surface_test, c.n0, s.alpha, s.beta, s.beta_low, self.case.method.min_neighbors
         )
+        # Dry boundary: a wall particle on the free-surface side of the test, and the dummies behind it.
+        dry = np.zeros(p.count, np.bool_)
+        if s.neumann:
+            dry[nf:m] = surface[nf:m]
+            if len(self.dummies):
+                dry[self.dummies] = surface[self.dummy_wall]
         lap("density_surface")
 
+        kappa = compressibility_kappa(self.case.method.sound_speed, c.n0_laplacian, c.lam, dt)
         matrix = build_matrix(
-            pos,
-            nl.offsets,
-            nl.indices,
-            m,
-            surface,
-            s.kernel,
-            s.re_laplacian,
-            self.kappa,
-            c.n0_laplacian,
-        )
+            pos, nl.offsets, nl.indices, m, surface, s.kernel, s.re_laplacian, kappa, c.n0_laplacian,
+            dry, s.neumann, s.closure,
+        )  # fmt: skip
         b = source_vector(
-            n_star,
-            div_star,
-            p.pressure,
-            surface,
-            m,
-            c.n0,
-            c.n0_laplacian,
-            c.lam,
-            self.case.fluid.density,
-            dt,
-            s.gamma,
-            self.kappa,
+            n_star, div_star, p.pressure, surface, m, c.n0, c.n0_laplacian, c.lam, rho, dt, s.gamma, kappa
         )
+        if s.neumann:
+            b += neumann_ghost_term(pos, nl.offsets, nl.indices, m, surface, s.kernel, s.re_laplacian,
+                                    self._ghost_gradient, dry)  # fmt: skip
         x0 = np.where(surface, 0.0, p.pressure[:m])
         lap("ppe_assembly")
 
@@ -249,7 +355,7 @@ class Solver:
             raise SimulationError(
                 f"the pressure equation did not converge at t = {self.time + dt:.5f} s "
                 f"(relative residual {stats.residual:.2e} after {stats.iterations} CG iterations, "
-                f"tolerance {self.ppe.tolerance:.1e})"
+                f"tolerance {self.ppe.tolerance:.1e}); try a smaller time step (time.courant or time.dt)"
             )
         if self.case.method.clamp_negative:
             np.maximum(pressure, 0.0, out=pressure)
@@ -258,8 +364,14 @@ class Solver:
         self._dummy_pressure()
 
         # Pressure correction of fluid particles (eq. 12-13).
-        grad = gradient(pos, p.pressure, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient)
-        dv = -dt / self.case.fluid.density * grad
+        if s.gradient in (GRADIENTS["corrected"], GRADIENTS["corrected-sum"]):
+            grad = corrected_gradient(
+                pos, p.pressure, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, s.correction_floor,
+                dry, self._ghost_gradient, s.gradient == GRADIENTS["corrected-sum"],
+            )  # fmt: skip
+        else:
+            grad = gradient(pos, p.pressure, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient)
+        dv = -dt / rho * grad
         if s.collision_distance > 0.0:
             vel[:nf] += dv
             pos[:nf] += dt * dv
@@ -268,22 +380,30 @@ class Solver:
             )
         vel[:nf] += dv
         pos[:nf] += dt * dv
+        if s.shifting > 0.0:
+            pos[:nf] += shifting_displacement(
+                pos, vel, p.surface, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, c.n0, s.shifting, dt,
+                self.case.particles.spacing, s.shift_cap, s.shift_limit, s.beta_low,
+            )  # fmt: skip
         if self.wall_guard > 0.0:
-            self._guard_walls()
+            self._guard_walls(active[:nf])
+        vel[escaped] = 0.0
+        pos[escaped] = frozen
+        p.pressure[escaped] = 0.0
+        p.surface[escaped] = False
         lap("correction")
 
         self.time += dt
         self.steps += 1
-        self._check_state()
-        speed = np.sqrt((vel[:nf] ** 2).sum(axis=1))
-        courant = float(speed.max() * dt / self.case.particles.spacing) if nf else 0.0
-        if courant > self.case.solver.courant_limit:
-            i = int(np.argmax(speed))
-            raise SimulationError(
-                f"fluid particle {i} moves {speed[i]:.3g} m/s at t = {self.time:.5f} s, "
-                f"{courant:.2f} spacings per step (solver.courant_limit = {self.case.solver.courant_limit})"
-            )
-        interior = ~surface[:nf]
+        self.dt = dt
+        # The force condition sees the forces (gravity, viscosity, pressure), not the velocity
+        # jumps of the collision and wall guards: those are position fixes, and a few splash
+        # particles bouncing off a wall held case 1's step at a third of the force limit.
+        force = acceleration - grad / rho
+        magnitude = np.sqrt((force[active[:nf]] ** 2).sum(axis=1))
+        self._max_acceleration = max(float(magnitude.max(initial=0.0)), self.case.fluid.gravity)
+        courant = self._check_state(dt)
+        interior = ~surface[:nf] & active[:nf]
         volume = float(n_star[:nf][interior].mean() / c.n0) if interior.any() else math.nan
         return StepStats(
             time=self.time,
@@ -291,27 +411,33 @@ class Solver:
             cg_iterations=stats.iterations,
             residual=stats.residual,
             max_courant=courant,
-            n_surface=int(np.count_nonzero(surface[:nf])),
+            n_surface=int(np.count_nonzero(surface[:nf] & active[:nf])),
             volume_ratio=volume,
             hierarchy_rebuilt=stats.rebuilt,
+            n_escaped=int(np.count_nonzero(~np.isnan(p.escape_time[:nf]))),
             seconds=seconds,
         )
 
-    def _guard_walls(self) -> None:
+    def _guard_walls(self, active: np.ndarray | None = None) -> None:
         """Keep fluid particles off the wall lines of the (rectangular) tank.
 
         The pair collision guard cannot stop a particle that falls straight into the gap between
         two wall particles: it approaches neither of them along their line of centres. Any fluid
         particle closer than `wall_guard` to a wall line (tank frame) is put back at that distance
         and the outward part of its velocity relative to the tank is reversed with the collision
-        restitution.
+        restitution. Above an open tank's rim there is no side wall to guard.
         """
         nf, g = self.n_fluid, self.wall_guard
         p, tank, state = self.particles, self.case.tank, self.tank
+        if active is None:
+            active = p.active[:nf]
         local = motion.to_tank(p.position[:nf], state)
         low = np.array([g, g])
         high = np.array([tank.length - g, tank.height - g if tank.closed else np.inf])
-        outside = np.any((local < low) | (local > high), axis=1)
+        beside = (local < low) | (local > high)
+        if not tank.closed:
+            beside[:, 0] &= local[:, 1] <= tank.height
+        outside = np.any(beside, axis=1) & active
         if not outside.any():
             return
         index = np.flatnonzero(outside)
@@ -322,24 +448,60 @@ class Solver:
         relative = (p.velocity[index] - wall_velocity) @ rotate_in.T
         e = self.case.method.collision_restitution
         for axis in (0, 1):
-            below, above = b[:, axis] < low[axis], b[:, axis] > high[axis]
+            below = b[:, axis] < low[axis]
+            above = b[:, axis] > high[axis]
+            if axis == 0 and not tank.closed:
+                below &= b[:, 1] <= tank.height
+                above &= b[:, 1] <= tank.height
             relative[below & (relative[:, axis] < 0), axis] *= -e
             relative[above & (relative[:, axis] > 0), axis] *= -e
-        b = np.clip(b, low, high)
+            b[below, axis] = low[axis]
+            b[above, axis] = high[axis]
         p.position[index] = motion.to_inertial(b, state)
         p.velocity[index] = wall_velocity + relative @ rotate_in
 
-    def _check_state(self) -> None:
-        nf = self.n_fluid
-        pos = self.particles.position[:nf]
-        if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(self.particles.velocity[:nf]))):
-            raise SimulationError(f"particle positions or velocities became NaN at t = {self.time:.5f} s")
+    def _check_state(self, dt: float) -> float:
+        """NaN, escapes and blow-ups after a step; returns the largest Courant number.
+
+        A fluid particle outside the domain (see `_domain`) leaves the computation. The run stops as
+        diverged on NaN, or when more than `solver.blowup_fraction` of the fluid (at least 5
+        particles) leaves the domain, or moves more than `solver.courant_limit` spacings, in one step.
+        """
+        p, nf, l0 = self.particles, self.n_fluid, self.case.particles.spacing
+        pos, vel = p.position[:nf], p.velocity[:nf]
+        active = p.active[:nf]
+        if not (np.all(np.isfinite(pos[active])) and np.all(np.isfinite(vel[active]))):
+            bad = int(np.flatnonzero(~np.isfinite(pos).all(axis=1) | ~np.isfinite(vel).all(axis=1))[0])
+            raise SimulationError(
+                f"fluid particle {bad} got a NaN position or velocity at t = {self.time:.5f} s; "
+                "try a smaller time step (time.courant or time.dt)"
+            )
         local = motion.to_tank(pos, self.tank)
         x0, x1, y0, y1 = self._bounds
-        outside = (local[:, 0] < x0) | (local[:, 0] > x1) | (local[:, 1] < y0) | (local[:, 1] > y1)
-        if outside.any():
-            i = int(np.flatnonzero(outside)[0])
+        leaving = active & ((local[:, 0] < x0) | (local[:, 0] > x1) | (local[:, 1] < y0) | (local[:, 1] > y1))
+        count = int(np.count_nonzero(leaving))
+        if count > self._blowup:
+            i = int(np.flatnonzero(leaving)[0])
             raise SimulationError(
-                f"fluid particle {i} left the tank at t = {self.time:.5f} s "
-                f"(tank coordinates {local[i, 0]:.4f}, {local[i, 1]:.4f} m; {int(outside.sum())} outside in all)"
+                f"{count} fluid particles left the domain in one step at t = {self.time:.5f} s "
+                f"(particle {i} at tank coordinates {local[i, 0]:.4f}, {local[i, 1]:.4f} m), more than the "
+                f"{self._blowup} that solver.blowup_fraction allows: a blow-up; try a smaller time step"
             )
+        if count:
+            p.escape_time[:nf][leaving] = self.time
+            vel[leaving] = 0.0
+            p.pressure[:nf][leaving] = 0.0
+            p.surface[:nf][leaving] = False
+            active = active & ~leaving
+        speed = np.sqrt((vel * vel).sum(axis=1))
+        speed[~active] = 0.0
+        courant = speed * dt / l0
+        fast = courant > self.case.solver.courant_limit
+        if np.count_nonzero(fast) > self._blowup:
+            i = int(np.argmax(speed))
+            raise SimulationError(
+                f"{int(np.count_nonzero(fast))} fluid particles moved more than solver.courant_limit = "
+                f"{self.case.solver.courant_limit} spacings in the step to t = {self.time:.5f} s (fastest: particle "
+                f"{i}, {speed[i]:.3g} m/s): a blow-up; try a smaller time step"
+            )
+        return float(courant.max(initial=0.0))

@@ -36,9 +36,11 @@ DIAGNOSTICS = {
     "max_courant": ("f8", ""),
     "n_surface": ("i4", ""),
     "volume_ratio": ("f8", ""),
+    "n_escaped": ("i4", ""),
     "wall_seconds": ("f8", "s"),
 }
-"""Per-step diagnostics: name -> (dtype, unit). volume_ratio is the mean n*/n0 of interior fluid."""
+"""Per-step diagnostics: name -> (dtype, unit). volume_ratio is the mean n*/n0 of interior fluid;
+n_escaped counts the fluid particles that have left the computation so far."""
 
 FRAME_FIELDS = {
     "position": ("f4", (2,), "m"),
@@ -108,6 +110,9 @@ class RunWriter:
         for key, value in (attributes or {}).items():
             f.attrs[key] = value
         f.create_dataset("particles/kind", data=kind.astype(np.int8))
+        # When each fluid particle left the computation (NaN: never); its frames keep its last position.
+        self._escape_time = f.create_dataset("particles/escape_time", data=np.full(count, np.nan))
+        self._escape_time.attrs["units"] = "s"
         frames = f.create_group("frames")
         self._frame_sets = {"time": frames.create_dataset("time", (0,), "f8", maxshape=(None,), chunks=(256,))}
         self._frame_sets["tank"] = frames.create_dataset("tank", (0, 3), "f8", maxshape=(None, 3), chunks=(256, 3))
@@ -144,6 +149,10 @@ class RunWriter:
     def add_diagnostics(self, row: dict[str, float]) -> None:
         self._diag_rows.append(row)
 
+    def set_escape_times(self, escape_time: np.ndarray) -> None:
+        """Record when particles left the computation (written in place, flushed with the next frame)."""
+        self._escape_time[:] = escape_time
+
     def write_frame(self, time: float, tank_pose: tuple[float, float, float], state: dict[str, np.ndarray]) -> None:
         """Append one particle frame, then flush everything buffered so far to disk."""
         index = self.frames_written
@@ -168,6 +177,7 @@ class RunWriter:
             self._diag_rows.clear()
         for dataset in (*self._frame_sets.values(), *self._probe_sets.values(), *self._diag_sets.values()):
             dataset.flush()
+        self._escape_time.flush()
 
     def finish(self, status: str, message: str = "", attributes: dict[str, Any] | None = None) -> None:
         """Flush, close, and record how the run ended (the file leaves SWMR mode for good)."""
@@ -238,6 +248,8 @@ class RunSummary:
     simulated_time: float
     wall_seconds: float
     probes: dict[str, dict[str, Any]]
+    escaped: int = 0  # fluid particles that left the computation
+    first_escape: float | None = None  # s
 
 
 def summarize(path: str | Path) -> RunSummary:
@@ -278,4 +290,14 @@ def summarize(path: str | Path) -> RunSummary:
             # The whole run's wall time once it has ended; the sum of the steps' while it runs.
             wall_seconds=float(f.attrs.get("wall_seconds", f["diagnostics/wall_seconds"][:].sum())),
             probes=probes,
+            **_escapes(f),
         )
+
+
+def _escapes(f: h5py.File) -> dict[str, Any]:
+    """How many fluid particles left the computation, and when the first did (files before 0.2: none)."""
+    if "particles/escape_time" not in f:
+        return {}
+    times = f["particles/escape_time"][:]
+    left = times[np.isfinite(times)]
+    return {"escaped": int(left.size), "first_escape": float(left.min()) if left.size else None}

@@ -44,6 +44,7 @@ def main() -> None:
     phases = (*PHASES, "probes", "output")
     samples: dict[str, list[float]] = {name: [] for name in (*phases, "total")}
     iterations: list[int] = []
+    steps_dt: list[float] = []
     rebuilds = 0
     with tempfile.TemporaryDirectory() as folder:
         writer = RunWriter(
@@ -77,11 +78,13 @@ def main() -> None:
             samples["output"].append(end - clock)
             samples["total"].append(end - begin)
             iterations.append(stats.cg_iterations)
+            steps_dt.append(stats.dt)
             rebuilds += int(stats.hierarchy_rebuilt)
         writer.finish("completed")
 
     print(f"case: {case.title}")
-    print(f"particles: {counts['fluid']} fluid, {counts['total']} in all; dt = {case.dt:.4g} s")
+    step = f"dt = {case.dt:.4g} s" if case.dt is not None else f"adaptive dt, median {np.median(steps_dt):.4g} s"
+    print(f"particles: {counts['fluid']} fluid, {counts['total']} in all; {step}")
     print(f"steps: {args.steps} timed after {args.warmup} warm-up, to t = {solver.time:.4f} s")
     print(f"{'phase':16s} {'median ms':>10s} {'mean ms':>10s} {'share':>7s}")
     total_mean = statistics.fmean(samples["total"])
@@ -91,7 +94,8 @@ def main() -> None:
         print(f"{name:16s} {np.median(values):10.3f} {values.mean():10.3f} {100 * share:6.1f}%")
     print(f"CG iterations per step: mean {np.mean(iterations):.2f}, median {np.median(iterations):.0f}")
     print(f"AMG hierarchies built: {rebuilds} in {args.steps} steps")
-    print(f"simulated seconds per wall hour at the median: {3600 * case.dt / np.median(samples['total']):.1f}")
+    simulated = 3600 * float(np.median(steps_dt)) / np.median(samples["total"])
+    print(f"simulated seconds per wall hour at the median: {simulated:.1f}")
 
 
 if __name__ == "__main__":

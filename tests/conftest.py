@@ -61,8 +61,8 @@ def run_still_water(overrides: tuple[str, ...] | list[str], settle: float, end: 
     recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
     out = StillWater(case, solver)
     l0, depth, particles = case.particles.spacing, case.still_depth, solver.particles
-    while solver.time < end - 0.5 * case.dt:
-        stats = solver.step()
+    while solver.time < end - 1e-12:
+        stats = solver.step(until=end)
         if solver.time < settle:
             continue
         values = recorder.values(particles, solver.tank)

@@ -161,6 +161,7 @@ def synthetic_run(
                 "max_courant": 0.1,
                 "n_surface": 4,
                 "volume_ratio": 1.0,
+                "n_escaped": 0,
                 "wall_seconds": 0.002,
             }
         )

@@ -15,8 +15,22 @@ def test_empty_case_is_the_papers_case_1():
     assert case.still_depth == 0.06
     assert case.particles.spacing == 0.003
     assert case.motion.kind == "sway" and case.motion.amplitude == 0.06 and case.motion.period == 1.3
-    assert case.dt == pytest.approx(2e-4 * 1.3)
-    assert case.method.kernel == "zhang-wan" and case.method.gamma == 0.01
+    assert case.dt is None and case.time.courant == 0.2  # adaptive unless a step is given
+    assert case.method.preset == "consistent" and case.method.gradient == "corrected"
+
+
+def test_a_preset_sets_keys_and_a_case_key_overrides_it():
+    paper = parse_case('[method]\npreset = "zhang-wan-2012"\n')
+    assert paper.method.kernel == "zhang-wan" and paper.method.gradient == "sum" and paper.method.gamma == 0.01
+    assert paper.method.dummy_pressure == "wall" and paper.method.shifting == 0.0
+    standard = parse_case('[method]\npreset = "koshizuka-oka-1996"\n')
+    assert standard.method.kernel == "koshizuka" and standard.method.gradient == "min"
+    assert standard.method.surface == "pnd" and standard.method.gamma == 1.0
+    mixed = parse_case('[method]\npreset = "zhang-wan-2012"\ngradient = "corrected"\n')
+    assert mixed.method.gradient == "corrected" and mixed.method.kernel == "zhang-wan"
+    with pytest.raises(CaseError, match="method.preset"):
+        parse_case('[method]\npreset = "fastest"\n')
+    assert parse_case("[time]\ndt_per_period = 2e-4\n").dt == pytest.approx(2e-4 * 1.3)
 
 
 def test_fill_ratio_and_dt_resolve():

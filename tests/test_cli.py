@@ -25,13 +25,16 @@ def test_there_are_case_files():
 def test_every_case_runs_a_few_steps(path, tmp_path):
     case = load_case(path)
     out = tmp_path / "smoke.h5"
-    result = CliRunner().invoke(main, ["run", str(path), "-o", str(out), "--end-time", repr(3 * case.dt), "-q"])
+    end = 3 * case.dt if case.dt is not None else 0.003  # adaptive: a few steps of at most 1 ms
+    result = CliRunner().invoke(main, ["run", str(path), "-o", str(out), "--end-time", repr(end), "-q"])
     assert result.exit_code == 0, result.output
     with h5py.File(out, "r") as f:
         assert f.attrs["status"] == "completed"
-        assert f["diagnostics/time"].shape[0] == 3
+        steps = f["diagnostics/time"].shape[0]
+        assert steps == 3 if case.dt is not None else steps >= 2
+        assert f["diagnostics/time"][-1] == pytest.approx(end)
         for probe in case.probes:
-            assert f[f"probes/{probe.name}"].shape[0] == 3
+            assert f[f"probes/{probe.name}"].shape[0] == steps
 
 
 @pytest.mark.parametrize("path", CASE_FILES, ids=lambda p: p.name)

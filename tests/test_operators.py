@@ -229,7 +229,10 @@ def test_ppe_matrix_matches_dense_reference_and_is_spd(kernel):
     assert matrix == pytest.approx(ref, rel=1e-12)
     assert np.allclose(matrix, matrix.T)
     assert np.linalg.eigvalsh(matrix).min() > 0
-    indptr, columns, _ = assemble_csr(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0, 1.0)
+    no_dry = np.zeros(len(pos), np.bool_)
+    indptr, columns, _ = assemble_csr(
+        pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0, 1.0, no_dry, False, False
+    )
     for i in range(m):
         assert np.all(np.diff(columns[indptr[i] : indptr[i + 1]]) > 0)
 

@@ -80,3 +80,29 @@ def test_time_window_averages_and_interval_thins():
     for step, value in samples[2:]:
         assert value == pytest.approx(step - 10, abs=0.51)
     assert not math.isnan(samples[0][1])
+
+
+def test_a_probe_on_a_wall_averages_the_wall_particles_only(still):
+    """`average = "auto"`: a probe on a wall line reads the wall particles (the transducer face),
+    elsewhere every particle in its radius; `"all"` keeps the fluid in on a wall too."""
+    from mps_cli.probes import probe_specs
+
+    text = (
+        "[motion]\nkind = 'none'\n"
+        "[[probes]]\nname = 'floor'\nposition = [0.3, 0.0]\n"
+        "[[probes]]\nname = 'side'\nposition = [0.6, 0.03]\n"
+        "[[probes]]\nname = 'inside'\nposition = [0.3, 0.03]\n"
+        "[[probes]]\nname = 'both'\nposition = [0.3, 0.0]\naverage = 'all'\n"
+    )
+    case = parse_case(text)
+    specs = {s.name: s for s in probe_specs(case)}
+    assert [specs[n].wall_only for n in ("floor", "side", "inside", "both")] == [True, True, False, False]
+    _, particles, solver = still
+    kind = particles.kind
+    # Put a known pressure on the wall particles and a different one on the fluid.
+    particles.pressure[kind == 1] = 600.0
+    particles.pressure[kind == 0] = 100.0
+    wall_only = pressure_at(specs["floor"], particles, solver.tank, solver.n_active)
+    mixed = pressure_at(specs["both"], particles, solver.tank, solver.n_active)
+    assert wall_only == pytest.approx(600.0)
+    assert 100.0 < mixed < 600.0

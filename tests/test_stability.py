@@ -1,11 +1,12 @@
 """Where the standard MPS fails and the improved one holds (Zhang & Wan 2012, section 2).
 
-The same still-water tank is run with the improved method (the defaults) and with the standard one
-(Koshizuka kernel, min gradient, gamma = 1, number-density surface test); every other setting is
-shared. The tests fail if the improved method loses its two sharpest advantages, measured in
-docs/validation.md: a floor pressure without step-to-step noise, and no free-surface particles
-inside the fluid. (Measured on this tank over 0.6-1.2 s: floor std 4 Pa against 946 Pa, and 0
-against 44 false-surface particles on average; the tests use 0.3-0.7 s to stay short.)
+The same still-water tank is run with the paper's improved method (preset zhang-wan-2012) and
+with the standard one (preset koshizuka-oka-1996: Koshizuka kernel, min gradient, gamma = 1,
+number-density surface test); every other setting is shared. The tests fail if the improved method
+loses its two sharpest advantages, measured in docs/validation.md: a floor pressure without
+step-to-step noise, and no free-surface particles inside the fluid. (Measured on this tank over
+0.6-1.2 s: floor std 4 Pa against 946 Pa, and 0 against 44 false-surface particles on average; the
+tests use 0.3-0.7 s to stay short.)
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import pytest
 
 from .conftest import run_still_water
 
-STANDARD = ("method.kernel=koshizuka", "method.gradient=min", "method.gamma=1.0", "method.surface=pnd")
+IMPROVED = ("method.preset='zhang-wan-2012'",)
+STANDARD = ("method.preset='koshizuka-oka-1996'",)
 SETTLE, END = 0.3, 0.7  # s
 
 
@@ -27,7 +29,7 @@ def still_water(overrides: tuple[str, ...]) -> dict[str, np.ndarray | float]:
 
 @pytest.fixture(scope="module")
 def methods():
-    return {"improved": still_water(()), "standard": still_water(STANDARD)}
+    return {"improved": still_water(IMPROVED), "standard": still_water(STANDARD)}
 
 
 def test_improved_floor_pressure_is_quiet_where_the_standard_one_is_noisy(methods):

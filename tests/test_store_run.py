@@ -66,7 +66,7 @@ def test_completed_run_has_the_layout(small_case_file, tmp_path):
         assert steps == 50
         assert f["probes/time"].shape == (steps,) and f["probes/bottom"].shape == (steps,)
         assert f["probes/bottom"].attrs["units"] == "Pa" and f["probes/level"].attrs["kind"] == "elevation"
-        for name in ("dt", "cg_iterations", "residual", "max_courant", "n_surface", "volume_ratio"):
+        for name in ("dt", "cg_iterations", "residual", "max_courant", "n_surface", "volume_ratio", "n_escaped"):
             assert f[f"diagnostics/{name}"].shape == (steps,)
         assert np.all(f["diagnostics/residual"][:] <= 1e-6)
 
@@ -132,7 +132,7 @@ def test_a_blow_up_stops_the_run(small_case_file, tmp_path):
     args = ["run", str(small_case_file), "-o", str(out), "-q", "--set", "solver.courant_limit=1e-9"]
     result = CliRunner().invoke(main, args)
     assert result.exit_code == 1
-    assert "spacings per step" in result.output
+    assert "spacings in the step" in result.output and "a blow-up" in result.output
     assert summarize(out).status == "diverged"
 
 

@@ -218,7 +218,7 @@ def test_a_diverged_point_is_recorded_and_the_others_go_on(case: Path, tmp_path:
     assert "1 of 2 points diverged or failed" in result.output
     rows = read_rows(folder / "summary.csv")
     assert [r["status"] for r in rows] == ["diverged", "completed"]
-    assert "spacings per step" in rows[0]["message"] or "left the tank" in rows[0]["message"]
+    assert "a blow-up" in rows[0]["message"]
 
 
 def test_a_failed_point_is_recorded_and_an_interruption_stops_the_sweep(

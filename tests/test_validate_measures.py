@@ -1,8 +1,8 @@
-"""The measures of scripts/validate.py on signals whose answer is known."""
+"""The measures of the validation studies (scripts/validation/) on signals whose answer is known,
+and the names of the runs the full report reuses."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 from pathlib import Path
@@ -10,19 +10,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "validate.py"
+SCRIPTS = Path(__file__).resolve().parent.parent / "scripts"
 
 
 @pytest.fixture(scope="module")
-def validate():
-    spec = importlib.util.spec_from_file_location("validate", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["validate"] = module
-    spec.loader.exec_module(module)
-    return module
+def validation():
+    sys.path.insert(0, str(SCRIPTS))
+    import validate
+    from validation import dam_break, natural_period, runner
+
+    return {"validate": validate, "dam_break": dam_break, "natural_period": natural_period, "runner": runner}
 
 
-def test_period_fit_finds_the_first_mode_under_the_third_and_noise(validate):
+def test_period_fit_finds_the_first_mode_under_the_third_and_noise(validation):
     t = np.arange(0.0, 3.3, 2.6e-4)
     period, decay = 0.66, 0.4
     rng = np.random.default_rng(1)
@@ -32,20 +32,56 @@ def test_period_fit_finds_the_first_mode_under_the_third_and_noise(validate):
         + 0.001 * np.cos(2 * np.pi * t / 0.33)  # third mode, about a ninth of the first
         + 0.0005 * rng.standard_normal(len(t))
     )
-    fit = validate.fit_period(t, eta, expected=0.6473, phase=0.0)
+    fit = validation["natural_period"].fit_period(t, eta, expected=0.6473, phase=0.0)
     # The undamped third mode outlasts the first and biases the fit by about 0.2 %.
     assert fit["period"] == pytest.approx(period, rel=5e-3)
     assert fit["decay"] == pytest.approx(decay, rel=0.1)
 
 
-def test_front_rms_is_zero_on_the_reference_and_the_offset_beside_it(validate):
-    ref_t, ref_z = validate.read_reference(validate.MM_SETS["half-inch table"])
-    assert validate.front_rms(ref_t, ref_z, validate.MM_SETS["half-inch table"]) == pytest.approx(0.0, abs=1e-12)
-    assert validate.front_rms(ref_t, ref_z + 0.1, validate.MM_SETS["half-inch table"]) == pytest.approx(0.1)
+def test_linear_period_and_boundary_layer_estimate(validation):
+    natural = validation["natural_period"]
+    assert natural.linear_period(0.3, 0.15) == pytest.approx(0.6473, rel=1e-3)  # cases/natural_sloshing.toml
+    gamma = natural.boundary_layer_decay(0.3, 0.15)
+    assert 0.0 < gamma < 0.05  # laminar water: far below a percent of omega per second
 
 
-def test_observed_order_of_a_first_order_error(validate):
+def test_front_rms_is_zero_on_the_reference_and_the_offset_beside_it(validation):
+    dam = validation["dam_break"]
+    ref_t, ref_z = dam.read_reference(dam.MM_SETS["half-inch table"])
+    assert dam.front_rms(ref_t, ref_z, dam.MM_SETS["half-inch table"]) == pytest.approx(0.0, abs=1e-12)
+    assert dam.front_rms(ref_t, ref_z + 0.1, dam.MM_SETS["half-inch table"]) == pytest.approx(0.1)
+
+
+def test_observed_order_of_a_first_order_error(validation):
+    slope = validation["runner"].slope
     spacing = [0.006, 0.004, 0.003, 0.002]
-    assert validate.slope(spacing, [0.5 * h for h in spacing]) == pytest.approx(1.0)
-    assert validate.slope(spacing, [3.0 * h**2 for h in spacing]) == pytest.approx(2.0)
-    assert math.isnan(validate.slope([0.003], [0.1]))
+    assert slope(spacing, [0.5 * h for h in spacing]) == pytest.approx(1.0)
+    assert slope(spacing, [3.0 * h**2 for h in spacing]) == pytest.approx(2.0)
+    assert math.isnan(slope([0.003], [0.1]))
+
+
+def test_the_full_plan_names_the_runs_already_made(validation):
+    validate, runner = validation["validate"], validation["runner"]
+    runs = {r.name: r for r in validate.all_runs(runner.FULL, validate.studies())}
+    for case in (1, 2):
+        for preset in ("zhang-wan-2012", "consistent"):
+            fixed = runs[f"case{case}_{preset}_3mm_dtp0.0002_t8"]
+            adaptive = runs[f"case{case}_{preset}_3mm_adaptive_t8"]
+            assert not fixed.adaptive and adaptive.adaptive
+            assert fixed.case().dt == pytest.approx(2e-4 * fixed.case().motion.period)
+            assert adaptive.case().dt is None
+            assert fixed.case().method.preset == adaptive.case().method.preset == preset
+            assert fixed.case().time.end == adaptive.case().time.end == 8.0
+    assert "case1_zhang-wan-2012_3mm_dtp0.0002_t8" in runs
+    assert runs["case1_zhang-wan-2012_3mm_dtp0.0002_t8"].overrides == ("time.dt_per_period=0.0002", "time.end=8.0")
+
+
+def test_every_run_resolves_and_has_a_cost(validation):
+    validate, runner = validation["validate"], validation["runner"]
+    for plan in (runner.FULL, runner.QUICK):
+        runs = validate.all_runs(plan, validate.studies())
+        assert len({r.name for r in runs}) == len(runs)
+        for run in runs[:: max(1, len(runs) // 20)]:
+            case = run.case()
+            assert case.time.end > 0
+            assert runner.estimated_steps(case) > 0

@@ -1,7 +1,8 @@
 """The quick validation report, end to end (about 10 core-minutes: `pytest -m validation`).
 
-Runs `scripts/validate.py --quick` into a temporary folder and checks that the improved method keeps
-the advantages the full report (docs/validation.md) measures, at the quick mode's coarse spacing.
+Runs `scripts/validate.py --quick` into a temporary folder and checks that the paper's improved MPS
+(preset zhang-wan-2012) keeps the advantages over the standard MPS (koshizuka-oka-1996) the full
+report (docs/validation.md) measures, at the quick mode's coarse spacing.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from pathlib import Path
 import pytest
 
 SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "validate.py"
+IMPROVED, STANDARD = "zhang-wan-2012", "koshizuka-oka-1996"
 
 
 @pytest.mark.validation
@@ -24,13 +26,13 @@ def test_quick_report_keeps_the_improved_methods_advantages(tmp_path):
     )
     assert (docs / "validation.md").read_text().startswith("# Validation and stability report")
     results = json.loads((docs / "validation" / "results.json").read_text())
-    improved, standard = results["hydrostatic"]["improved"], results["hydrostatic"]["standard"]
+    improved, standard = results["hydrostatic"][IMPROVED], results["hydrostatic"][STANDARD]
     assert improved["bottom"]["spread"] * 10 < standard["bottom"]["spread"]
     assert improved["false_surface"] == 0.0 < standard["false_surface"]
     assert abs(improved["bottom"]["error"]) < 0.1  # first order in l0: +7 % at the quick 6 mm
     dam = results["dam_break"]
-    assert dam["improved"]["rms"]["half-inch table"] < 0.25
+    assert dam[IMPROVED]["rms"]["half-inch table"] < 0.25
     p1 = results["stability"]["p1"]
-    assert p1["improved"]["roughness"] < p1["standard"]["roughness"]
+    assert p1[IMPROVED]["roughness"] < p1[STANDARD]["roughness"]
     gamma = results["gamma"]
     assert gamma["0.001"]["roughness"] < gamma["1.0"]["roughness"]

@@ -26,6 +26,14 @@ def run_info(path: str | Path) -> dict[str, Any]:
         end = case_dict(f).get("time", {}).get("end")
         info["end_time"] = float(end) if isinstance(end, int | float) else None
         info["dt"] = float(f.attrs["dt"]) if "dt" in f.attrs else None
+        info["time_step"] = str(f.attrs.get("time_step", "fixed"))
+        dts = f["diagnostics/dt"][:]
+        info["dt_range"] = [float(dts.min()), float(dts.max())] if len(dts) else None
+        steps = int(len(dts))
+        fluid = info["counts"]["fluid"]
+        step_seconds = float(f["diagnostics/wall_seconds"][:].sum()) if steps else 0.0
+        info["ms_per_step"] = 1e3 * step_seconds / steps if steps else None
+        info["particle_steps_per_second"] = fluid * steps / step_seconds if step_seconds > 0 else None
         info["created"] = str(f.attrs.get("created", ""))
         info["finished"] = str(f.attrs.get("finished", ""))
         info["probes"] = {name: info["probes"][name] for name in probe_order(f)}
@@ -55,12 +63,16 @@ def format_info(info: dict[str, Any]) -> str:
         f"  status     {status}",
         f"  particles  {counts['fluid']} fluid, {counts['wall']} wall, {counts['dummy']} dummy, "
         f"{counts['total']} in all",
-        f"  steps      {info['steps']}" + (f" (dt = {info['dt']:.4g} s)" if info.get("dt") else ""),
+        f"  steps      {info['steps']}" + _time_step_text(info),
         f"  simulated  {info['simulated_time']:.4f} s{end}, {info['frames']} frames",
-        f"  wall time  {info['wall_seconds']:.1f} s"
-        + (f" ({1e3 * info['wall_seconds'] / info['steps']:.2f} ms/step)" if info["steps"] else ""),
+        f"  wall time  {info['wall_seconds']:.1f} s" + _speed_text(info),
         f"  version    mps-cli {info['version']}",
     ]
+    if info.get("escaped"):
+        lines.append(
+            f"  escaped    {info['escaped']} fluid particles left the computation, the first at "
+            f"t = {info['first_escape']:.4f} s (their frames keep the last position)"
+        )
     if not info["probes"]:
         lines.append("  probes     none")
     for name, probe in info["probes"].items():
@@ -72,6 +84,21 @@ def format_info(info: dict[str, Any]) -> str:
             peak = f"peak {format_value(probe['peak'], probe['units'])} at t = {probe['peak_time']:.4f} s"
         lines.append(f"  probe {name:<8s} {probe['kind']} at {where}: {peak}")
     return "\n".join(lines)
+
+
+def _time_step_text(info: dict[str, Any]) -> str:
+    if info.get("time_step") == "adaptive" and info.get("dt_range"):
+        low, high = info["dt_range"]
+        return f" (adaptive dt, {low:.3g} to {high:.3g} s)"
+    return f" (dt = {info['dt']:.4g} s)" if info.get("dt") else ""
+
+
+def _speed_text(info: dict[str, Any]) -> str:
+    if not info.get("ms_per_step"):
+        return ""
+    rate = info.get("particle_steps_per_second")
+    per = f", {rate / 1e6:.3g} M fluid particle-steps/s" if rate else ""
+    return f" ({info['ms_per_step']:.2f} ms/step{per})"
 
 
 @click.command("info")

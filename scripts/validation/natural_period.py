@@ -1,0 +1,213 @@
+"""Natural sloshing period and decay of free sloshing from a tilted surface
+(cases/natural_sloshing.toml), at h/L = 0.5 and 0.1, for each l0 and method preset.
+
+Period: linear theory omega^2 = g k tanh(k h), k = pi / L (Faltinsen & Timokha (2009), Sloshing,
+eq. 4.9), with L the tank length and, beside it, the effective length L - l0 (the wall particles
+sit on the tank boundary, so the fluid fills [l0/2, L - l0/2]).
+
+Decay: a laminar boundary-layer estimate of the amplitude decay rate of the first standing mode,
+from the mean Stokes-layer dissipation (rho/2) U^2 sqrt(nu omega / 2) per unit area under the
+potential-flow slip velocity U on the no-slip floor and end walls, over the mode's energy
+rho g a^2 L / 4 (the method of Keulegan (1959), J. Res. NBS 63B:157, and Lamb, Hydrodynamics,
+§348-351, in two dimensions, clean free surface), plus the interior 2 nu k^2:
+
+    gamma = sqrt(nu omega / 2) k [(1 - 2h/L) / sinh(2kh) + 1/pi] + 2 nu k^2,   zeta = gamma / omega.
+
+An estimate of the physical damping, not a reference the scheme should meet to the per cent.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .runner import PRESETS, Context, G, Plan, Run, RunData, Study, figure, make_run, pct, save, table
+
+NU = 1.01e-6  # m^2/s, the case files' water
+# h/L -> (label, overrides of cases/natural_sloshing.toml, tank length, still depth)
+SHAPES: dict[float, tuple[str, tuple[str, ...], float, float]] = {
+    0.5: ("natural50", (), 0.3, 0.15),
+    0.1: (
+        "natural10",
+        ("tank.length=0.6", "tank.height=0.3", "fluid.depth=0.06", "fluid.surface_slope=0.0333333"),
+        0.6,
+        0.06,
+    ),
+}
+
+
+def linear_period(length: float, depth: float) -> float:
+    """T1 from omega^2 = g k tanh(k h), k = pi / L."""
+    k = math.pi / length
+    return 2 * math.pi / math.sqrt(G * k * math.tanh(k * depth))
+
+
+def boundary_layer_decay(length: float, depth: float, nu: float = NU) -> float:
+    """The laminar estimate of the amplitude decay rate gamma [1/s] (module docstring)."""
+    k = math.pi / length
+    omega = math.sqrt(G * k * math.tanh(k * depth))
+    layers = math.sqrt(nu * omega / 2) * k * ((1 - 2 * depth / length) / math.sinh(2 * k * depth) + 1 / math.pi)
+    return layers + 2 * nu * k**2
+
+
+def natural_run(preset: str, l0: float, ratio: float, periods: float) -> Run:
+    scene, extra, length, depth = SHAPES[ratio]
+    end = round(periods * linear_period(length, depth), 2)
+    return make_run(scene, "natural_sloshing.toml", preset, l0, end, extra=extra)
+
+
+def damped_cosine(t: np.ndarray, mean: float, amp: float, decay: float, period: float, phase: float) -> np.ndarray:
+    return mean + amp * np.exp(-decay * t) * np.cos(2 * np.pi * t / period + phase)
+
+
+def fit_period(t: np.ndarray, eta: np.ndarray, expected: float, phase: float) -> dict[str, float]:
+    """Least-squares fit of eta = mean + A exp(-decay t) cos(2 pi t / T + phase) to a record.
+
+    The fit starts from the median spacing of the upward mean crossings (or `expected` when those
+    are too noisy to give one), so it cannot lock onto the third mode or a slow drift; T is bounded
+    to within a factor two of `expected`.
+    """
+    from scipy.optimize import curve_fit
+
+    rising = np.flatnonzero((eta[:-1] < eta.mean()) & (eta[1:] >= eta.mean()))
+    first = float(np.median(np.diff(t[rising]))) if len(rising) > 2 else expected
+    first = first if 0.5 * expected < first < 2.0 * expected else expected
+    guess = (float(eta.mean()), float(np.ptp(eta) / 2), 0.1, first, phase)
+    bounds = ([-np.inf, 0.0, -1.0, 0.5 * expected, -2 * np.pi], [np.inf, np.inf, 50.0, 2.0 * expected, 3 * np.pi])
+    params, _ = curve_fit(damped_cosine, t, eta, p0=guess, bounds=bounds, maxfev=20000)
+    return {"period": float(params[3]), "amplitude": float(params[1]), "decay": float(params[2])}
+
+
+def natural_period(data: RunData) -> dict[str, Any]:
+    """Period and decay of the free oscillation from a damped-cosine fit to each elevation probe
+    within L/10 of a wall, against linear theory with h the depth the particles actually fill, for L and L - l0."""
+    length = float(data.case["tank"]["length"])
+    depth = data.n_fluid * data.spacing / (round(length / data.spacing) - 1)  # the mean column height
+    exact = linear_period(length, depth)
+    effective = linear_period(length - data.spacing, depth)
+    fits = {}
+    probes = {p["name"]: p for p in data.case.get("probes", [])}
+    for name, phase in (("left", np.pi), ("right", 0.0)):  # released with the right side up
+        x = float(probes[name]["position"][0]) if name in probes else 0.0
+        if min(x, length - x) > 0.1 * length:
+            continue  # not near a wall (the 0.6 m tank keeps the file's probe at x = 0.285 m, mid-tank)
+        h = data.probes[name]
+        keep = np.isfinite(h.values) & (h.time > 0.05)
+        try:
+            fits[name] = fit_period(h.time[keep], h.values[keep], exact, phase)
+        except (RuntimeError, ValueError, TypeError):  # too short or too noisy a record to fit
+            fits[name] = {"period": math.nan, "amplitude": math.nan, "decay": math.nan}
+    measured = float(np.mean([f["period"] for f in fits.values()]))
+    decay = float(np.mean([f["decay"] for f in fits.values()]))
+    k = math.pi / length
+    return {
+        "status": data.status,
+        "exact": exact,
+        "effective_length": effective,
+        "deep_water": 2 * math.pi / math.sqrt(G * k),  # the same tank infinitely deep: the shortest T1
+        "depth": depth,
+        "measured": measured,
+        "error": (measured - exact) / exact,
+        "error_effective": (measured - effective) / effective,
+        "decay": decay,
+        "decay_estimate": boundary_layer_decay(length, depth),
+        "fits": fits,
+    }
+
+
+class NaturalPeriod(Study):
+    name = "natural_period"
+
+    def _runs(self, plan: Plan) -> dict[tuple[float, float, str], Run]:
+        # Every preset at the coarsest spacing, the default at the finer ones too: the paper's
+        # methods were 13-14 % short at both 3 and 6 mm in the first release's report, and their
+        # pressure-limited steps make a 3 mm run of the shallow tank cost an hour.
+        coarsest = max(plan.natural_spacings)
+        return {
+            (ratio, l0, p): natural_run(p, l0, ratio, plan.natural_periods)
+            for ratio in SHAPES
+            for l0 in plan.natural_spacings
+            for p in PRESETS
+            if l0 == coarsest or p == PRESETS[0]
+        }
+
+    def runs(self, plan: Plan) -> list[Run]:
+        return list(self._runs(plan).values())
+
+    def analyse(self, ctx: Context) -> str:
+        runs = self._runs(ctx.plan)
+        rows, result = [], {}
+        fig, axes = figure(7.5, 3.0 * len(SHAPES), nrows=len(SHAPES), squeeze=False)
+        plotted = max(ctx.plan.natural_spacings)  # where every preset ran
+        for (ratio, l0, preset), run in runs.items():
+            data = ctx.get(run)
+            nat = natural_period(data)
+            if data.status != "completed":  # a fit to a run stopped within a period or two means nothing
+                nat.update(measured=math.nan, error=math.nan, error_effective=math.nan, decay=math.nan)
+            result[run.name] = {"h_over_L": ratio, "spacing": l0, "preset": preset, **nat}
+            rows.append(
+                [
+                    f"{ratio:g}",
+                    f"{l0 * 1000:g}",
+                    preset,
+                    data.outcome(),
+                    f"{nat['measured']:.4f}",
+                    f"{nat['exact']:.4f} ({pct(nat['error'])})",
+                    f"{nat['effective_length']:.4f} ({pct(nat['error_effective'])})",
+                    f"{nat['decay']:.3f}",
+                    f"{nat['decay_estimate']:.4f}",
+                ]
+            )
+            if l0 == plotted:
+                ax = axes[list(SHAPES).index(ratio), 0]
+                h = data.probes["right"]
+                ax.plot(h.time, 1000 * h.values, lw=0.8, label=f"{preset}: T1 = {nat['measured']:.4f} s")
+                ax.set_title(
+                    f"h/L = {ratio:g}, l0 = {l0 * 1000:g} mm, right wall probe; theory T1 = {nat['exact']:.4f} s",
+                    fontsize="small",
+                    loc="left",
+                )
+                ax.set_ylabel("surface height [mm]")
+                ax.legend(fontsize="x-small")
+        axes[-1, 0].set_xlabel("t [s]")
+        png = save(fig, ctx.figures, "natural_period.png")
+        ctx.results[self.name] = result
+        return "\n".join(
+            [
+                "## Natural sloshing period and decay\n",
+                "`cases/natural_sloshing.toml`: free sloshing from a tilted surface, no excitation, adaptive step. "
+                "h/L = 0.5 is the file as is (0.3 m tank, 0.15 m deep, dy/dx = 1/15); h/L = 0.1 is a 0.6 m tank "
+                "0.06 m deep tilted by 1/30 (`tank.length=0.6`, `tank.height=0.3`, `fluid.depth=0.06`, "
+                "`fluid.surface_slope=0.0333333`). Each run lasts "
+                f"{ctx.plan.natural_periods:g} linear periods. The period and the decay rate are a damped-cosine "
+                "fit to each elevation probe within L/10 of a wall (mean of those). "
+                "Theory: omega^2 = g k tanh(k h), k = pi/L, "
+                "with the depth the particles fill (the tilted lattice keeps whole particles), and with the "
+                "effective length L - l0 (the fluid fills [l0/2, L - l0/2]). The boundary-layer decay is an "
+                "estimate of the physical (laminar, no-slip) damping: gamma = sqrt(nu omega/2) k "
+                "[(1 - 2h/L)/sinh(2kh) + 1/pi] + 2 nu k^2 (Stokes layers on the floor and end walls, after "
+                "Keulegan 1959; see `scripts/validation/natural_period.py`). "
+                "At h/L = 0.1 the tilt makes a/h = 0.17 (an Ursell "
+                "number near 17): the wave steepens into a bore running to and fro, not a linear standing wave, "
+                "and at 6 mm (10 particles deep) the fit locks onto a harmonic; those rows do not test linear "
+                "theory. A koshizuka-oka-1996 run with the adaptive step blows up slowly (pressures of MPa, "
+                "the step shrinking to microseconds) and was stopped.\n",
+                table(
+                    [
+                        "h/L",
+                        "l0 [mm]",
+                        "preset",
+                        "status",
+                        "fitted T1 [s]",
+                        "theory, L [s]",
+                        "theory, L - l0 [s]",
+                        "fitted decay [1/s]",
+                        "boundary-layer estimate [1/s]",
+                    ],
+                    rows,
+                ),
+                f"\n![natural sloshing]({png})\n",
+            ]
+        )
