@@ -91,7 +91,9 @@ class Time:
         0.05, "", "adaptive step: dt <= force_factor x sqrt(l0/|a|max), |a|max >= g", gt=0.0, le=1.0
     )
     dt_max: float = _key(0.01, "s", "largest adaptive time step", gt=0.0)
-    dt_min: float = _key(1e-7, "s", "an adaptive step below this stops the run as diverged", gt=0.0)
+    dt_min: float = _key(
+        1e-7, "s", "an adaptive step below this, or below 1/1000 of the gravity-limited one, is a blow-up", gt=0.0
+    )
 
 
 _PAPER: dict[str, Any] = {

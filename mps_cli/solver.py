@@ -58,6 +58,7 @@ PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_solve
 
 NEIGHBOR_SKIN = 0.5  # l0 beyond the largest kernel radius, for the explicit move within a step
 VISCOUS_LIMIT = 0.125  # dt <= 0.125 l0^2 / nu, the explicit viscous step's stability bound
+STEP_COLLAPSE = 1e-3  # an adaptive step below this share of the gravity-limited one stops the run
 BLOWUP_MINIMUM = 5  # particles: fewer leaving or outrunning at once is never a blow-up
 
 
@@ -258,12 +259,18 @@ class Solver:
             if p_max > 0.0:
                 limits["pressure"] = courant * l0 * math.sqrt(case.fluid.density / p_max)
         dt = min(limits.values())
-        if dt < case.time.dt_min:
+        # A step a thousand times below the one gravity alone allows is a blow-up in slow motion:
+        # the standard MPS in free sloshing reached 15 MPa with dt shrinking to 3 us, never stopping.
+        floor = case.time.dt_min
+        if case.fluid.gravity > 0.0:
+            floor = max(floor, STEP_COLLAPSE * case.time.force_factor * math.sqrt(l0 / case.fluid.gravity))
+        if dt < floor:
             reason = min(limits, key=limits.get)
             raise SimulationError(
-                f"the adaptive time step fell to {dt:.3g} s at t = {self.time:.5f} s, below time.dt_min = "
-                f"{case.time.dt_min:g} s (limited by the {reason} condition: fastest particle {speed:.3g} m/s, "
-                f"largest acceleration {self._max_acceleration:.3g} m/s^2)"
+                f"the adaptive time step fell to {dt:.3g} s at t = {self.time:.5f} s, below {floor:.3g} s "
+                f"(time.dt_min, or 1/1000 of the gravity-limited step): a blow-up in slow motion, held back by "
+                f"the {reason} condition (fastest particle {speed:.3g} m/s, largest acceleration "
+                f"{self._max_acceleration:.3g} m/s^2); try a smaller time.courant or another method.preset"
             )
         if until is not None:
             remaining = until - self.time
