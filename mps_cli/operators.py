@@ -126,25 +126,6 @@ def laplacian_scalar(position, phi, offsets, indices, rows, kernel, re, n0_lapla
 
 
 @njit(cache=True, parallel=True)
-def laplacian_vector(position, u, offsets, indices, rows, kernel, re, n0_laplacian, lam):
-    """<lap u>_i of a 2-vector field, eq. 7 per component (used for viscosity)."""
-    lap = np.zeros((rows, 2))
-    scale = 2.0 * DIM / (n0_laplacian * lam)
-    for i in prange(rows):
-        tx = 0.0
-        ty = 0.0
-        for k in range(offsets[i], offsets[i + 1]):
-            j = indices[k]
-            r = math.hypot(position[j, 0] - position[i, 0], position[j, 1] - position[i, 1])
-            w = weight(kernel, r, re)
-            tx += (u[j, 0] - u[i, 0]) * w
-            ty += (u[j, 1] - u[i, 1]) * w
-        lap[i, 0] = scale * tx
-        lap[i, 1] = scale * ty
-    return lap
-
-
-@njit(cache=True, parallel=True)
 def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
     """Pressure gradient. Sum form, eq. 5: D/n0 sum_j (p_j + p_i)/r_ij^2 (r_j - r_i) w(r_ij).
     Min form (Koshizuka & Oka 1996): D/n0 sum_j (p_j - p_min)/r_ij^2 (r_j - r_i) w(r_ij), with p_min

@@ -14,8 +14,8 @@ from mps_cli.operators import (
     density_surface_divergence,
     gradient,
     laplacian_scalar,
-    laplacian_vector,
     minimum_distance,
+    viscous_acceleration,
 )
 from mps_cli.ppe import assemble_csr, build_matrix, source_vector
 
@@ -177,7 +177,10 @@ def test_laplacians_match_reference(kernel):
     np.fill_diagonal(r, np.inf)
     w = ref_weight(kernel, r, re)
     ref = 4 / (n0 * lam) * ((u[None, :, :] - u[:, None, :]) * w[:, :, None]).sum(axis=1)
-    lap_u = laplacian_vector(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0, lam)
+    # nu = 1, no numerical viscosity, no gravity: the acceleration is <lap u> of eq. 7
+    lap_u = viscous_acceleration(
+        pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0, lam, 1.0, 0.0, 0.0, 0.0
+    )
     lap_x = laplacian_scalar(pos, u[:, 0].copy(), nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0, lam)
     assert lap_u == pytest.approx(ref, rel=1e-10)
     assert lap_x == pytest.approx(ref[:, 0], rel=1e-10)
