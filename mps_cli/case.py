@@ -236,7 +236,7 @@ class Solver:
     engine: str = _key(
         "numba",
         "",
-        "CG and V-cycle in Numba with pyamg's prolongator, or scipy's CG with pyamg's V-cycle",
+        "CG and V-cycle in Numba on pyamg's hierarchy, or scipy's CG with pyamg's V-cycle",
         choices=("numba", "scipy"),
     )
     tolerance: float = _key(1e-8, "", "relative residual at which CG stops", gt=0.0, lt=1.0)

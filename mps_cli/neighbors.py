@@ -1,8 +1,9 @@
 """Cell-list neighbour search (Numba): neighbour lists in compressed-row form.
 
-Particles are binned into square cells of side >= radius, so every neighbour of particle i lies in
-the 3 x 3 cells around i's cell. The list of i is `indices[offsets[i]:offsets[i+1]]`: all j != i with
-|r_j - r_i| < radius. Only the first `rows` particles (fluid and wall) get a list of their own; every
+Particles are binned into square cells of side radius / 2, so every neighbour of particle i lies
+in the 5 x 5 cells around i's cell (a quarter fewer candidates than 3 x 3 cells of the full radius).
+The list of i is `indices[offsets[i]:offsets[i+1]]`: all j != i with |r_j - r_i| < radius, in no
+particular order. Only the first `rows` particles (fluid and wall) get a list of their own; every
 particle, dummies included, can appear as a neighbour.
 """
 
@@ -12,114 +13,186 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from mps_cli.jit import compiled
 
 
 @dataclass
 class NeighborList:
-    offsets: np.ndarray  # (rows + 1,) int64
-    indices: np.ndarray  # (offsets[-1],) int32
+    offsets: np.ndarray  # (rows + 1,) uint64
+    indices: np.ndarray  # (offsets[-1],) uint32
     radius: float
 
     @property
     def rows(self) -> int:
         return int(self.offsets.shape[0] - 1)
 
+    def next_capacity(self) -> int:
+        """Row slots for the next search: the longest row now, with room for a quarter more."""
+        longest = int(np.diff(self.offsets).max(initial=0))
+        return max(ROW_CAPACITY, longest + longest // 4 + 4)
 
-@njit(cache=True)
+
+# Why unsigned: Numba lets a signed index count from the end of an array, so every a[k] with a
+# signed k carries a test for k < 0. With unsigned offsets and indices the test disappears and a
+# pair loop runs 2-3 times faster (measured on a CSR product: 1.05 -> 0.33 ms for 0.34 M entries).
+OFFSET = np.uint64
+INDEX = np.uint32
+CELL_REACH = 2  # cells of side radius / CELL_REACH: (2 CELL_REACH + 1)^2 cells hold every neighbour
+ROW_CAPACITY = 48  # neighbour slots per row on a first try (a square lattice at 2.6 l0 fills 20)
+
+
+@compiled()
 def _bin_particles(position, cell_size, active):
-    """Counting sort of the active particles into cells; returns the grid and the particles by cell."""
+    """Counting sort of the active particles into square cells of side `cell_size`.
+
+    Returns the grid's width and height in cells, `cell_start` (cell c = cy * ncx + cx holds
+    `ordered[cell_start[c]:cell_start[c + 1]]`) and each particle's cell (-1 when inactive)."""
     n = position.shape[0]
-    first = 0
-    while not active[first]:
-        first += 1
-    x_min = position[first, 0]
-    y_min = position[first, 1]
-    x_max = x_min
-    y_max = y_min
+    x_min = np.inf
+    y_min = np.inf
+    x_max = -np.inf
+    y_max = -np.inf
     for i in range(n):
-        if not active[i]:
-            continue
-        x_min = min(x_min, position[i, 0])
-        x_max = max(x_max, position[i, 0])
-        y_min = min(y_min, position[i, 1])
-        y_max = max(y_max, position[i, 1])
+        if active[i]:
+            x_min = min(x_min, position[i, 0])
+            x_max = max(x_max, position[i, 0])
+            y_min = min(y_min, position[i, 1])
+            y_max = max(y_max, position[i, 1])
     ncx = int((x_max - x_min) / cell_size) + 1
     ncy = int((y_max - y_min) / cell_size) + 1
     cell_of = np.full(n, -1, np.int64)
-    counts = np.zeros(ncx * ncy + 1, np.int64)
+    cell_start = np.zeros(ncx * ncy + 1, np.int64)
     for i in range(n):
-        if not active[i]:
-            continue
-        cx = int((position[i, 0] - x_min) / cell_size)
-        cy = int((position[i, 1] - y_min) / cell_size)
-        c = cy * ncx + cx
-        cell_of[i] = c
-        counts[c + 1] += 1
-    cell_start = np.cumsum(counts)
+        if active[i]:
+            c = int((position[i, 1] - y_min) / cell_size) * ncx + int((position[i, 0] - x_min) / cell_size)
+            cell_of[i] = c
+            cell_start[c + 1] += 1
+    for c in range(ncx * ncy):
+        cell_start[c + 1] += cell_start[c]
     fill = cell_start[:-1].copy()
-    ordered = np.empty(cell_start[-1], np.int64)
+    ordered = np.empty(cell_start[-1], INDEX)
     for i in range(n):
+        c = cell_of[i]
+        if c >= 0:
+            ordered[fill[c]] = i
+            fill[c] += 1
+    return ncx, ncy, cell_start, ordered, cell_of
+
+
+@compiled(parallel=True)
+def _fill_rows(position, rows, radius, reach, cell_start, ordered, cell_of, ncx, ncy, capacity, slots, counts):
+    """Neighbours of each row into `capacity` slots per row (one distance test per candidate pair),
+    in cell order. A row with more neighbours than slots gets its true count in
+    `counts` and only its first `capacity` slots filled: the caller then retries with more."""
+    r2 = radius * radius
+    for i in prange(rows):
         c = cell_of[i]
         if c < 0:
             continue
-        ordered[fill[c]] = i
-        fill[c] += 1
-    return x_min, y_min, ncx, ncy, cell_start, ordered
-
-
-@njit(cache=True)
-def _scan_row(i, position, r2, x_min, y_min, cell_size, ncx, ncy, cell_start, ordered, out, start, write):
-    """Count (and, if `write`, store from `start`) the neighbours of particle i."""
-    xi = position[i, 0]
-    yi = position[i, 1]
-    cx = int((xi - x_min) / cell_size)
-    cy = int((yi - y_min) / cell_size)
-    found = 0
-    for gy in range(max(cy - 1, 0), min(cy + 2, ncy)):
-        for gx in range(max(cx - 1, 0), min(cx + 2, ncx)):
-            c = gy * ncx + gx
-            for k in range(cell_start[c], cell_start[c + 1]):
+        cx = c % ncx
+        cy = c // ncx
+        xi = position[i, 0]
+        yi = position[i, 1]
+        found = 0
+        base = i * capacity
+        last = base + capacity - 1
+        lo = max(cx - reach, 0)
+        hi = min(cx + reach, ncx - 1)
+        for gy in range(max(cy - reach, 0), min(cy + reach + 1, ncy)):
+            # Cells gx = cx-reach..cx+reach of one grid row are one contiguous strip of `ordered`.
+            for k in range(OFFSET(cell_start[gy * ncx + lo]), OFFSET(cell_start[gy * ncx + hi + 1])):
                 j = ordered[k]
-                if j == i:
-                    continue
                 dx = position[j, 0] - xi
                 dy = position[j, 1] - yi
-                if dx * dx + dy * dy < r2:
-                    if write:
-                        out[start + found] = j
-                    found += 1
-    return found
+                # Branch-free append: write every candidate, advance only past a neighbour (whether a
+                # candidate is one cannot be predicted). An overflowing row keeps writing its last
+                # slot and is redone with more room.
+                slots[min(base + found, last)] = j
+                found += (dx * dx + dy * dy < r2) & (j != i)
+        counts[i] = found
 
 
-@njit(cache=True, parallel=True)
-def neighbor_csr(position, rows, radius, active):
-    """Neighbour lists of particles 0..rows-1 within `radius` among all active particles (count,
-    then fill). An inactive particle (one that left the computation) has no list and is no one's
-    neighbour."""
-    x_min, y_min, ncx, ncy, cell_start, ordered = _bin_particles(position, radius, active)
+@compiled(parallel=True)
+def _compact(slots, counts, capacity, offsets, indices):
+    """Copy the filled slots of each row into compressed-row form."""
+    for i in prange(counts.shape[0]):
+        base = i * capacity
+        start = offsets[i]
+        for k in range(counts[i]):
+            indices[start + OFFSET(k)] = slots[base + k]
+
+
+@compiled(parallel=True)
+def _keep_within(position, offsets, indices, radius, kept, counts):
+    """Per row, the neighbours still within `radius`, written from the row's start in `kept`."""
     r2 = radius * radius
-    counts = np.zeros(rows, np.int64)
-    nothing = np.empty(0, np.int32)
-    for i in prange(rows):
-        if active[i]:
-            counts[i] = _scan_row(
-                i, position, r2, x_min, y_min, radius, ncx, ncy, cell_start, ordered, nothing, 0, False
-            )
-    offsets = np.zeros(rows + 1, np.int64)
-    offsets[1:] = np.cumsum(counts)
-    indices = np.empty(offsets[rows], np.int32)
-    for i in prange(rows):
-        if active[i]:
-            _scan_row(i, position, r2, x_min, y_min, radius, ncx, ncy, cell_start, ordered, indices, offsets[i], True)
-    return offsets, indices
+    for i in prange(offsets.shape[0] - 1):
+        xi = position[i, 0]
+        yi = position[i, 1]
+        fill = offsets[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
+            kept[fill] = j
+            fill += OFFSET(dx * dx + dy * dy < r2)
+        counts[i] = fill - offsets[i]
 
 
-def find_neighbors(position: np.ndarray, rows: int, radius: float, active: np.ndarray | None = None) -> NeighborList:
-    """Neighbour lists within `radius` (m) for particles 0..rows-1 (`active`: default all)."""
+@compiled(parallel=True)
+def _compact_rows(kept, wide_offsets, counts, offsets, indices):
+    for i in prange(counts.shape[0]):
+        source = wide_offsets[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            indices[k] = kept[source]
+            source += OFFSET(1)
+
+
+def neighbors_within(nl: NeighborList, position: np.ndarray, radius: float) -> NeighborList:
+    """The pairs of `nl` closer than `radius` at `position`: a shorter list for the sums whose kernel
+    radius is below the list's (the list's skin covers the move within a step; at the moved
+    positions a pair beyond r_e adds nothing to any sum). Rows keep their order."""
+    kept = np.empty_like(nl.indices)
+    counts = np.zeros(nl.rows, OFFSET)
+    _keep_within(position, nl.offsets, nl.indices, radius, kept, counts)
+    offsets = np.zeros(nl.rows + 1, OFFSET)
+    np.cumsum(counts, out=offsets[1:])
+    indices = np.empty(int(offsets[-1]), INDEX)
+    _compact_rows(kept, nl.offsets, counts, offsets, indices)
+    return NeighborList(offsets, indices, radius)
+
+
+def find_neighbors(
+    position: np.ndarray,
+    rows: int,
+    radius: float,
+    active: np.ndarray | None = None,
+    capacity: int = ROW_CAPACITY,
+) -> NeighborList:
+    """Neighbour lists within `radius` (m) of particles 0..rows-1 among all active particles
+    (`active`: default all). An inactive particle (one that left the computation) has no list and is
+    no one's neighbour. `capacity` is the number of slots per row tried first; a time loop passes
+    a little more than the last step's longest row."""
     if active is None:
         active = np.ones(position.shape[0], np.bool_)
-    offsets, indices = neighbor_csr(position, rows, radius, active)
+    if not active.any():
+        return NeighborList(np.zeros(rows + 1, OFFSET), np.zeros(0, INDEX), radius)
+    ncx, ncy, cell_start, ordered, cell_of = _bin_particles(position, radius / CELL_REACH, active)
+    counts = np.zeros(rows, np.int64)
+    while True:
+        slots = np.empty(rows * capacity, INDEX)
+        counts[:] = 0
+        _fill_rows(position, rows, radius, CELL_REACH, cell_start, ordered, cell_of, ncx, ncy, capacity, slots, counts)
+        most = int(counts.max(initial=0))
+        if most < capacity:
+            break
+        capacity = 2 * most  # crowded rows (a splash squeezed against a wall): once more, with room
+    offsets = np.zeros(rows + 1, OFFSET)
+    np.cumsum(counts, out=offsets[1:])
+    indices = np.empty(int(offsets[-1]), INDEX)
+    _compact(slots, counts, capacity, offsets, indices)
     return NeighborList(offsets, indices, radius)
 
 

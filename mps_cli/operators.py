@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import prange
+
+from mps_cli.jit import compiled
 
 DIM = 2
 
@@ -26,7 +28,7 @@ SURFACE_TESTS = {"vector": 0, "pnd": 1}
 _KOSHIZUKA_FLOOR = 1e-6  # r / r_e below which eq. 3 is evaluated at the floor, not at infinity
 
 
-@njit(cache=True)
+@compiled()
 def weight(kernel, r, re):
     """w(r): eq. 4, r_e / (0.85 r + 0.15 r_e) - 1, or eq. 3, r_e / r - 1; zero for r >= r_e."""
     if r >= re:
@@ -41,7 +43,7 @@ def weight_scalar(kernel: int, r: float, re: float) -> float:
     return float(weight(kernel, r, re))
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def density_surface_divergence(position, velocity, offsets, indices, rows, kernel, re, n0):
     """Three sums over the neighbours within r_e, in one pass over the neighbour list:
 
@@ -85,7 +87,7 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
     return n, f, div, count
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def classify_surface(n, f, count, rows, test, n0, alpha, beta, beta_low, min_neighbors):
     """Free-surface flags. Vector test (eq. 15-17): n < beta_low n0 -> surface, n >= beta n0 ->
     interior, in between surface when |F| > alpha. PND test (eq. 15): surface when n < beta n0.
@@ -110,7 +112,7 @@ def classify_surface(n, f, count, rows, test, n0, alpha, beta, beta_low, min_nei
     return surface
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def laplacian_scalar(position, phi, offsets, indices, rows, kernel, re, n0_laplacian, lam):
     """<lap phi>_i = 2D/(n0 lambda) sum_j (phi_j - phi_i) w(r_ij), eq. 7."""
     lap = np.zeros(rows)
@@ -125,7 +127,7 @@ def laplacian_scalar(position, phi, offsets, indices, rows, kernel, re, n0_lapla
     return lap
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
     """Pressure gradient. Sum form, eq. 5: D/n0 sum_j (p_j + p_i)/r_ij^2 (r_j - r_i) w(r_ij).
     Min form (Koshizuka & Oka 1996): D/n0 sum_j (p_j - p_min)/r_ij^2 (r_j - r_i) w(r_ij), with p_min
@@ -157,7 +159,7 @@ def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
     return grad
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def collision_guard(position, velocity, kind, offsets, indices, rows, distance, restitution, fluid_kind):
     """Velocity changes that push apart fluid particles closer than `distance` and approaching.
 
@@ -191,7 +193,7 @@ def collision_guard(position, velocity, kind, offsets, indices, rows, distance, 
     return dv
 
 
-@njit(cache=True)
+@compiled()
 def minimum_distance(position, offsets, indices, rows):
     """Smallest distance between a particle of the first `rows` and any neighbour."""
     best = np.inf
@@ -204,7 +206,7 @@ def minimum_distance(position, offsets, indices, rows):
     return best
 
 
-@njit(cache=True)
+@compiled()
 def _solve_corrected(c11, c12, c22, gx, gy, floor):
     """C^-1 g for the symmetric 2x2 matrix C (normalised so that a full lattice gives the identity),
     its smallest eigenvalue first raised to `floor`.
@@ -224,7 +226,7 @@ def _solve_corrected(c11, c12, c22, gx, gy, floor):
     return (c22 * gx - c12 * gy) / det, (c11 * gy - c12 * gx) / det
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def corrected_gradient(position, p, offsets, indices, rows, kernel, re, floor, ghost, ghost_gradient, sum_form):
     """Pressure gradient with the corrective matrix (Khayyer & Gotoh 2011; Randles & Libersky 1996):
 
@@ -279,7 +281,7 @@ def corrected_gradient(position, p, offsets, indices, rows, kernel, re, floor, g
     return grad
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def shifting_displacement(
     position, velocity, surface, offsets, indices, rows, kernel, re, n0, coefficient, dt, l0, cap, max_shift, sparse
 ):
@@ -340,7 +342,7 @@ def shifting_displacement(
     return shift
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def viscous_acceleration(position, velocity, offsets, indices, nf, kernel, re, n0_laplacian, lam, nu, nu_fluid, gx, gy):
     """Explicit acceleration of the fluid particles (eq. 9): gravity plus two viscous terms,
 

@@ -29,33 +29,18 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyamg
+import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from numba import njit, prange
+from numba import prange
 
+from mps_cli.jit import compiled
 from mps_cli.operators import weight
 
 DIM = 2
 
 
-@njit(cache=True, parallel=True)
-def _row_counts(position, offsets, indices, m, dirichlet, re):
-    counts = np.ones(m, np.int64)  # the diagonal
-    for i in prange(m):
-        if dirichlet[i]:
-            continue
-        for k in range(offsets[i], offsets[i + 1]):
-            j = indices[k]
-            if j >= m or dirichlet[j]:
-                continue
-            dx = position[j, 0] - position[i, 0]
-            dy = position[j, 1] - position[i, 1]
-            if dx * dx + dy * dy < re * re:
-                counts[i] += 1
-    return counts
-
-
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale, dry, ghosts, closure):
     """CSR arrays (indptr, columns, values) of the matrix sum_j w_ij (p_i - p_j) described above.
 
@@ -65,22 +50,30 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
     dummy behind one) is a Neumann ghost like the dummies (see `neumann_ghost_term`) instead of a
     neighbour at p = 0. With `closure`, the neighbours missing beyond a free surface are closed
     as a linear field (below).
+
+    One pass over the pairs writes each row into the room its neighbour list gives it (the
+    neighbour count plus the diagonal), with the columns below the diagonal before it and those
+    above after it; a copy then closes the gaps. Rows are not sorted further (a sort per row cost
+    more than the rest of the assembly with r_e = 4 l0); the AMG setup sorts a copy.
     """
-    counts = _row_counts(position, offsets, indices, m, dirichlet, re)
-    indptr = np.zeros(m + 1, np.int64)
-    indptr[1:] = np.cumsum(counts)
-    columns = np.empty(indptr[m], np.int32)
-    values = np.empty(indptr[m])
+    room = np.empty(m + 1, np.int64)
+    for i in range(m + 1):
+        room[i] = np.int64(offsets[i]) + i
+    wide_columns = np.empty(room[m], np.int32)
+    wide_values = np.empty(room[m])
+    counts = np.zeros(m + 1, np.int64)
+    re2 = re * re
     for i in prange(m):
-        start = indptr[i]
-        columns[start] = i
+        start = room[i]
         if dirichlet[i]:
             # p_i = 0, scaled like the row it would be, so that an AMG hierarchy built before the
             # particle reached the surface (or after it left) still fits this row's scale.
-            values[start] = dirichlet_scale
+            wide_columns[start] = i
+            wide_values[start] = dirichlet_scale
+            counts[i + 1] = 1
             continue
         diagonal = 0.0
-        fill = start + 1
+        fill = start + 1  # the diagonal goes first, sorted into place below
         mx = 0.0  # first moment of every neighbour present, ghosts included
         my = 0.0
         wet_x = 0.0  # ... and of the wet ones only
@@ -91,7 +84,7 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             dx = position[j, 0] - position[i, 0]
             dy = position[j, 1] - position[i, 1]
             r2 = dx * dx + dy * dy
-            if r2 >= re * re:  # the same test as _row_counts, so the counts match
+            if r2 >= re2:
                 continue
             w = weight(kernel, math.sqrt(r2), re)
             mx += w * dx
@@ -103,8 +96,8 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
                 continue  # a ghost: its term is on the right-hand side, or (no ghosts) left out
             diagonal += w
             if not dirichlet[j]:
-                columns[fill] = j
-                values[fill] = -w
+                wide_columns[fill] = j
+                wide_values[fill] = -w
                 fill += 1
             elif not dry[j] and r2 < nearest_surface:
                 nearest_surface = r2
@@ -120,15 +113,36 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             along = -(wet_x * mx + wet_y * my) / wet
             if along < 0.0:
                 diagonal -= along / math.sqrt(nearest_surface)
-        values[start] = diagonal + kappa
-        # Sorted columns let scipy and pyamg use the row as it is, without a copy.
-        order = np.argsort(columns[start:fill])
-        columns[start:fill] = columns[start:fill][order]
-        values[start:fill] = values[start:fill][order]
-    return indptr, columns, values
+        wide_columns[start] = i
+        wide_values[start] = diagonal + kappa
+        # Columns below i before the diagonal, above it after (in no order within each part): the
+        # smoother and the preconditioner's residual work on the two triangles (see _precondition).
+        low = start + 1
+        high = fill - 1
+        while low <= high:
+            if wide_columns[low] < i:
+                low += 1
+            else:
+                wide_columns[low], wide_columns[high] = wide_columns[high], wide_columns[low]
+                wide_values[low], wide_values[high] = wide_values[high], wide_values[low]
+                high -= 1
+        last_lower = low - 1
+        wide_columns[start], wide_columns[last_lower] = wide_columns[last_lower], wide_columns[start]
+        wide_values[start], wide_values[last_lower] = wide_values[last_lower], wide_values[start]
+        counts[i + 1] = fill - start
+    indptr = np.cumsum(counts)
+    columns = np.empty(indptr[m], np.int32)
+    values = np.empty(indptr[m])
+    for i in prange(m):
+        source = room[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            columns[k] = wide_columns[source]
+            values[k] = wide_values[source]
+            source += 1
+    return indptr.astype(np.int32), columns, values
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def source_vector(n_star, div_star, p_previous, dirichlet, m, n0, n0_laplacian, lam, density, dt, gamma, kappa):
     """Right-hand side -(n0 lambda / 2D) s_i + kappa p_i^n of the assembled system; 0 on Dirichlet rows."""
     b = np.zeros(m)
@@ -141,7 +155,7 @@ def source_vector(n_star, div_star, p_previous, dirichlet, m, n0, n0_laplacian, 
     return b
 
 
-@njit(cache=True, parallel=True)
+@compiled(parallel=True)
 def neumann_ghost_term(position, offsets, indices, m, dirichlet, kernel, re, ghost_gradient, dry):
     """Right-hand-side term of the Neumann ghosts of each row: dummies and dry wall particles.
 
@@ -203,15 +217,13 @@ def build_matrix(
     ghosts: bool = False,
     closure: bool = False,
 ) -> sp.csr_matrix:
-    """The SPD pressure matrix as a scipy CSR matrix with sorted column indices (`assemble_csr`)."""
+    """The SPD pressure matrix as a scipy CSR matrix, each row split at its diagonal (`assemble_csr`)."""
     if dry is None:
         dry = np.zeros(position.shape[0], np.bool_)
     indptr, columns, values = assemble_csr(
         position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale, dry, ghosts, closure
     )
-    matrix = sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
-    matrix.has_sorted_indices = True
-    return matrix
+    return sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
 
 
 @dataclass(frozen=True)
@@ -238,6 +250,11 @@ class PressureSolver:
         self._age = reuse  # no hierarchy yet
         self._shape: tuple[int, int] | None = None
 
+    @property
+    def setup_due(self) -> bool:
+        """The next solve sets up a new hierarchy (so the unknowns may be renumbered before it)."""
+        return self._age >= self.reuse
+
     def _setup(self, matrix: sp.csr_matrix) -> None:
         raise NotImplementedError
 
@@ -249,7 +266,7 @@ class PressureSolver:
         if b_norm == 0.0:
             return np.zeros_like(b), SolveStats(0, 0.0, True, False)
         rebuilt = False
-        if self._age >= self.reuse or self._shape != matrix.shape:
+        if self.setup_due or self._shape != matrix.shape:
             self._setup(matrix)
             self._age, self._shape, rebuilt = 0, matrix.shape, True
         x, iterations, residual = self._cg(matrix, b, x0, b_norm)
@@ -267,7 +284,7 @@ class PyamgCG(PressureSolver):
     """scipy's CG with pyamg's own V-cycle as preconditioner (the reference implementation)."""
 
     def _setup(self, matrix: sp.csr_matrix) -> None:
-        hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", max_coarse=200)
+        hierarchy = pyamg.smoothed_aggregation_solver(matrix.sorted_indices(), symmetry="symmetric", max_coarse=200)
         self._preconditioner = hierarchy.aspreconditioner(cycle="V")
 
     def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
@@ -290,106 +307,199 @@ class PyamgCG(PressureSolver):
         return x, count[0], residual
 
 
-class TwoLevelCG(PressureSolver):
-    """CG and a two-level V-cycle in Numba, with the prolongator of a pyamg smoothed-aggregation setup.
+class MultilevelCG(PressureSolver):
+    """CG and an AMG V-cycle in Numba, on the hierarchy of a pyamg smoothed-aggregation setup.
 
-    Preconditioner z = M r: a forward Gauss-Seidel sweep on A z = r from z = 0, the coarse
-    correction z += P Ac^-1 P^T (r - A z), a backward Gauss-Seidel sweep; symmetric, so CG applies.
-    P and the dense inverse of the coarse matrix Ac = P^T A P (a few hundred unknowns) come from
-    the setup and are reused for `reuse` solves, while the smoother always works on the current
-    matrix. Running the iterations in Numba removes the Python work per iteration that dominates
-    scipy's CG at this size.
+    Preconditioner z = M r, V(1,1): on each level down, a forward Gauss-Seidel sweep from zero and
+    the restriction of its residual; on the coarsest level (at most `max_coarse` unknowns) a dense
+    solve; on each level up, the prolongated correction and a backward sweep. Symmetric, so CG
+    applies. The prolongators, the coarse matrices and the coarsest inverse come from the setup
+    and are reused for `reuse` solves, while the finest level always smooths with the current
+    matrix. A case of a few thousand particles has two levels; more levels keep the coarsest
+    solve small at 100 k particles, where a two-level dense coarse inverse grows with the square of
+    the particle count. The whole iteration is one Numba call that allocates nothing per
+    iteration.
     """
 
+    max_coarse = 300  # unknowns of the coarsest level, solved densely (BLAS, 0.01 ms at 300)
+
     def _setup(self, matrix: sp.csr_matrix) -> None:
-        hierarchy = pyamg.smoothed_aggregation_solver(matrix, symmetry="symmetric", max_levels=2, max_coarse=10)
-        prolongator = hierarchy.levels[0].P.tocsr()
-        prolongator.sort_indices()
-        self._prolongator = prolongator
-        restriction = prolongator.T.tocsr()
-        restriction.sort_indices()
-        self._restriction = restriction
-        self._coarse_inverse = np.linalg.pinv(hierarchy.levels[1].A.toarray(), hermitian=True)
+        hierarchy = pyamg.smoothed_aggregation_solver(
+            matrix.sorted_indices(), symmetry="symmetric", max_levels=12, max_coarse=self.max_coarse
+        )
+        levels = hierarchy.levels
+        if len(levels) == 1:  # already small: a coarse level anyway, so that the V-cycle has one
+            hierarchy = pyamg.smoothed_aggregation_solver(
+                matrix.sorted_indices(), symmetry="symmetric", max_levels=2, max_coarse=1
+            )
+            levels = hierarchy.levels
+        sizes = [level.A.shape[0] for level in levels]
+        middle = [levels[c].A.tocsr().sorted_indices() for c in range(1, len(levels) - 1)]
+        prolongators = [levels[c].P.tocsr().sorted_indices() for c in range(len(levels) - 1)]
+        restrictions = [P.T.tocsr().sorted_indices() for P in prolongators]
+        vec = np.cumsum([0, *sizes[1:]]).astype(np.int64)  # coarse level c: [vec[c-1], vec[c])
+        a_rows, a_ptr, a_col, a_val = _stack(middle)
+        a_diag = np.zeros(vec[-1], np.uint64)  # each middle row's diagonal entry, in the shared arrays
+        for c, m in enumerate(middle, start=1):
+            local = _diagonal_positions(m.indptr.astype(np.uint64), m.indices.astype(np.uint32))
+            a_diag[vec[c - 1] : vec[c]] = local + a_ptr[a_rows[c - 1]]
+        self._coarse = (a_rows, a_ptr, a_col, a_val, a_diag)
+        self._transfer = (*_stack(prolongators), *_stack(restrictions), vec)
+        self._coarse_inverse = coarse_inverse(levels[-1].A.toarray())
+        self.levels = sizes
+
+    def _scratch(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        total = int(self._transfer[-1][-1])
+        return np.empty(total), np.empty(total), np.empty(total)
 
     def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
-        P, R = self._prolongator, self._restriction
-        coarse_inverse = self._coarse_inverse
-        x, iterations, residual = two_level_pcg(
-            matrix.indptr,
-            matrix.indices,
-            matrix.data,
-            P.indptr,
-            P.indices,
-            P.data,
-            R.indptr,
-            R.indices,
-            R.data,
-            coarse_inverse,
-            b,
-            x0.astype(np.float64),
-            self.tolerance,
-            self.max_iterations,
-        )
+        x, iterations, residual = multilevel_pcg(
+            *_unsigned_csr(matrix), self._coarse, self._transfer, self._coarse_inverse, *self._scratch(),
+            b, x0.astype(np.float64), self.tolerance, self.max_iterations,
+        )  # fmt: skip
         return x, int(iterations), float(residual) / b_norm
 
+    def precondition(self, matrix: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
+        """z = M r with the current hierarchy (for tests and studies; the solve calls the kernel)."""
+        z = np.empty(r.shape[0])
+        indptr, columns, values = _unsigned_csr(matrix)
+        _precondition(
+            indptr, columns, values, _diagonal_positions(indptr, columns), self._coarse, self._transfer,
+            self._coarse_inverse, r, z, np.empty(r.shape[0]), *self._scratch(),
+        )  # fmt: skip
+        return z
 
-SOLVERS = {"numba": TwoLevelCG, "scipy": PyamgCG}
+
+def _stack(matrices: list[sp.csr_matrix]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """CSR matrices in one set of arrays: matrix l's row pointers are ptr[rows[l] : rows[l + 1]],
+    offsets into the shared column and value arrays (its columns stay its own)."""
+    rows = np.zeros(len(matrices) + 1, np.int64)
+    ptrs, cols, vals = [np.zeros(0, np.uint64)], [np.zeros(0, np.uint32)], [np.zeros(0)]
+    entries = 0
+    for level, m in enumerate(matrices):
+        rows[level + 1] = rows[level] + m.shape[0] + 1
+        ptrs.append(m.indptr.astype(np.uint64) + np.uint64(entries))
+        cols.append(m.indices.astype(np.uint32))
+        vals.append(m.data.astype(np.float64))
+        entries += m.nnz
+    return rows, np.concatenate(ptrs), np.concatenate(cols), np.concatenate(vals)
+
+
+def coarse_inverse(coarse: np.ndarray) -> np.ndarray:
+    """Dense inverse of the coarsest matrix, through its Cholesky factor (a third of the time of
+    the eigen-decomposition a pseudo-inverse needs). Without quasi-compressibility a group of
+    unknowns cut off from the free surface leaves the matrix singular: then the pseudo-inverse."""
+    try:
+        factor = scipy.linalg.cho_factor(coarse, lower=True, check_finite=False)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(coarse, hermitian=True)
+    pivots = np.abs(np.diag(factor[0]))
+    if pivots.min() < 1e-6 * pivots.max():  # singular up to round-off: the factor's inverse is noise
+        return np.linalg.pinv(coarse, hermitian=True)
+    return scipy.linalg.cho_solve(factor, np.eye(coarse.shape[0]), check_finite=False)
+
+
+SOLVERS = {"numba": MultilevelCG, "scipy": PyamgCG}
 """`solver.engine`: where the CG iterations run."""
 
+OFFSET_ONE = np.uint64(1)  # steps along unsigned row offsets (uint64 + int64 would be a float)
 
-@njit(cache=True, parallel=True)
-def _spmv(indptr, columns, values, x, out):
-    for i in prange(indptr.shape[0] - 1):
-        total = 0.0
+
+def _unsigned_csr(matrix: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(indptr, columns, values) with unsigned index arrays, viewed where they are 32-bit already:
+    Numba drops its negative-index test on unsigned indices, and the loops below run 2-3x faster
+    (see neighbors.py)."""
+    indptr = matrix.indptr.view(np.uint32) if matrix.indptr.dtype == np.int32 else matrix.indptr.astype(np.uint64)
+    columns = matrix.indices.view(np.uint32) if matrix.indices.dtype == np.int32 else matrix.indices.astype(np.uint64)
+    return indptr, columns, matrix.data
+
+
+@compiled(reorder_sums=True)
+def _spmv(indptr, columns, values, x, out, add=False):
+    """out = A x, or out += A x with `add`."""
+    for i in range(indptr.shape[0] - 1):
+        total = out[i] if add else 0.0
         for k in range(indptr[i], indptr[i + 1]):
             total += values[k] * x[columns[k]]
         out[i] = total
 
 
-@njit(cache=True)
-def _gauss_seidel(indptr, columns, values, b, x, forward):
-    """One Gauss-Seidel sweep on A x = b in place, rows in increasing (forward) or decreasing order."""
+@compiled()
+def _diagonal_positions(indptr, columns):
+    """Index of each row's diagonal entry in `columns` (every row has one)."""
+    n = indptr.shape[0] - 1
+    at = np.empty(n, np.uint64)
+    for i in range(n):
+        for k in range(indptr[i], indptr[i + 1]):
+            if columns[k] == i:
+                at[i] = k
+    return at
+
+
+@compiled()
+def _gauss_seidel(indptr, columns, values, diagonal_at, b, x, forward):
+    """One Gauss-Seidel sweep on A x = b in place, rows in increasing (forward) or decreasing order.
+    The row's entries left and right of its diagonal are two loops without a test."""
     n = indptr.shape[0] - 1
     for step in range(n):
         i = step if forward else n - 1 - step
+        d = diagonal_at[i]
         total = b[i]
-        diagonal = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            j = columns[k]
-            if j == i:
-                diagonal = values[k]
-            else:
-                total -= values[k] * x[j]
-        x[i] = total / diagonal
+        for k in range(indptr[i], d):
+            total -= values[k] * x[columns[k]]
+        for k in range(d + OFFSET_ONE, indptr[i + 1]):
+            total -= values[k] * x[columns[k]]
+        x[i] = total / values[d]
 
 
-@njit(cache=True)
-def _precondition(indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, r, z, work):
-    """z = M r for the two-level V-cycle of `TwoLevelCG`."""
-    z[:] = 0.0
-    _gauss_seidel(indptr, columns, values, r, z, True)
-    _spmv(indptr, columns, values, z, work)
-    work[:] = r - work
-    nc = coarse_inverse.shape[0]
-    coarse_r = np.zeros(nc)
-    for c in range(nc):
-        total = 0.0
-        for k in range(r_ptr[c], r_ptr[c + 1]):
-            total += r_val[k] * work[r_col[k]]
-        coarse_r[c] = total
-    coarse_e = coarse_inverse @ coarse_r
+@compiled(reorder_sums=True)
+def _upper_residual(indptr, columns, values, diagonal_at, z, out):
+    """out = -U z: after a forward sweep from z = 0, (D + L) z = r, so r - A z = -U z, the entries
+    right of each row's diagonal (columns above the row, see assemble_csr) only: half a product."""
     for i in range(z.shape[0]):
         total = 0.0
-        for k in range(p_ptr[i], p_ptr[i + 1]):
-            total += p_val[k] * coarse_e[p_col[k]]
-        z[i] += total
-    _gauss_seidel(indptr, columns, values, r, z, False)
+        for k in range(diagonal_at[i] + OFFSET_ONE, indptr[i + 1]):
+            total -= values[k] * z[columns[k]]
+        out[i] = total
 
 
-@njit(cache=True)
-def two_level_pcg(
-    indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, b, x0, tol, maxiter
-):
+@compiled(reorder_sums=True)
+def _precondition(indptr, columns, values, diagonal_at, coarse, transfer, coarse_inverse, r, z, work, xs, bs, ws):
+    """z = M r, the V-cycle of `MultilevelCG`. Level 0 is the current matrix; coarse level c >= 1
+    keeps its unknowns in xs, right-hand side in bs and residual in ws at [vec[c-1], vec[c]); the
+    middle levels' matrices are in the `coarse` stack, the prolongators and restrictions in
+    `transfer` (see `_stack`); `work` holds level 0's residual."""
+    a_rows, a_ptr, a_col, a_val, a_diag = coarse
+    p_rows, p_ptr, p_col, p_val, r_rows, r_ptr, r_col, r_val, vec = transfer
+    levels = vec.shape[0]  # level 0 and levels - 1 coarse ones
+    z[:] = 0.0
+    _gauss_seidel(indptr, columns, values, diagonal_at, r, z, True)
+    _upper_residual(indptr, columns, values, diagonal_at, z, work)
+    for c in range(1, levels):  # down
+        lo, hi = vec[c - 1], vec[c]
+        restriction = r_ptr[r_rows[c - 1] : r_rows[c]]
+        if c == 1:
+            _spmv(restriction, r_col, r_val, work, bs[lo:hi])
+        else:
+            _spmv(restriction, r_col, r_val, ws[vec[c - 2] : lo], bs[lo:hi])
+        if c == levels - 1:
+            xs[lo:hi] = np.dot(coarse_inverse, bs[lo:hi])  # BLAS: 3-4x a loop's speed here
+        else:
+            ptr = a_ptr[a_rows[c - 1] : a_rows[c]]
+            xs[lo:hi] = 0.0
+            _gauss_seidel(ptr, a_col, a_val, a_diag[lo:hi], bs[lo:hi], xs[lo:hi], True)
+            _upper_residual(ptr, a_col, a_val, a_diag[lo:hi], xs[lo:hi], ws[lo:hi])
+    for c in range(levels - 2, 0, -1):  # up, to level 1
+        lo, hi = vec[c - 1], vec[c]
+        _spmv(p_ptr[p_rows[c] : p_rows[c + 1]], p_col, p_val, xs[hi : vec[c + 1]], xs[lo:hi], True)
+        ptr = a_ptr[a_rows[c - 1] : a_rows[c]]
+        _gauss_seidel(ptr, a_col, a_val, a_diag[lo:hi], bs[lo:hi], xs[lo:hi], False)
+    _spmv(p_ptr[p_rows[0] : p_rows[1]], p_col, p_val, xs[0 : vec[1]], z, True)
+    _gauss_seidel(indptr, columns, values, diagonal_at, r, z, False)
+
+
+@compiled(reorder_sums=True)
+def multilevel_pcg(indptr, columns, values, coarse, transfer, coarse_inverse, xs, bs, ws, b, x0, tol, maxiter):
     """Preconditioned CG from x0 until ||b - A x|| <= tol ||b||; returns x, iterations, ||b - A x||."""
     n = b.shape[0]
     x = x0.copy()
@@ -397,29 +507,50 @@ def two_level_pcg(
     z = np.empty(n)
     q = np.empty(n)
     work = np.empty(n)
+    direction = np.empty(n)
+    diagonal_at = _diagonal_positions(indptr, columns)
     _spmv(indptr, columns, values, x, q)
-    r[:] = b - q
-    target = tol * math.sqrt(np.dot(b, b))
-    residual = math.sqrt(np.dot(r, r))
-    if residual <= target:
-        return x, 0, residual
-    _precondition(indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, r, z, work)
-    direction = z.copy()
-    rz = np.dot(r, z)
+    b_norm2 = 0.0
+    residual2 = 0.0
+    for i in range(n):
+        r[i] = b[i] - q[i]
+        b_norm2 += b[i] * b[i]
+        residual2 += r[i] * r[i]
+    target2 = tol * tol * b_norm2
     iterations = 0
-    while iterations < maxiter:
-        _spmv(indptr, columns, values, direction, q)
-        alpha = rz / np.dot(direction, q)
-        x += alpha * direction
-        r -= alpha * q
-        iterations += 1
-        residual = math.sqrt(np.dot(r, r))
-        if residual <= target or not math.isfinite(residual):
-            break
-        _precondition(indptr, columns, values, p_ptr, p_col, p_val, r_ptr, r_col, r_val, coarse_inverse, r, z, work)
-        rz_next = np.dot(r, z)
-        direction[:] = z + rz_next / rz * direction
-        rz = rz_next
+    if residual2 > target2:
+        _precondition(indptr, columns, values, diagonal_at, coarse, transfer, coarse_inverse, r, z, work, xs, bs, ws)
+        rz = 0.0
+        for i in range(n):
+            direction[i] = z[i]
+            rz += r[i] * z[i]
+        while iterations < maxiter:
+            _spmv(indptr, columns, values, direction, q)
+            dq = 0.0
+            for i in range(n):
+                dq += direction[i] * q[i]
+            alpha = rz / dq
+            residual2 = 0.0
+            for i in range(n):
+                x[i] += alpha * direction[i]
+                r[i] -= alpha * q[i]
+                residual2 += r[i] * r[i]
+            iterations += 1
+            if residual2 <= target2 or not math.isfinite(residual2):
+                break
+            _precondition(
+                indptr, columns, values, diagonal_at, coarse, transfer, coarse_inverse, r, z, work, xs, bs, ws
+            )
+            rz_next = 0.0
+            for i in range(n):
+                rz_next += r[i] * z[i]
+            ratio = rz_next / rz
+            for i in range(n):
+                direction[i] = z[i] + ratio * direction[i]
+            rz = rz_next
     # The recursive residual drifts from the true one in long runs: report the true one.
     _spmv(indptr, columns, values, x, q)
-    return x, iterations, math.sqrt(np.dot(b - q, b - q))
+    true2 = 0.0
+    for i in range(n):
+        true2 += (b[i] - q[i]) ** 2
+    return x, iterations, math.sqrt(true2)

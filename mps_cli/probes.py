@@ -21,12 +21,14 @@ Both can be averaged in time over the last `time_window` seconds of per-step val
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from mps_cli.case import Case
+from mps_cli.jit import compiled
 from mps_cli.motion import TankState, to_inertial, to_tank
 from mps_cli.operators import KERNELS, weight
 from mps_cli.particles import FLUID, WALL, Particles
@@ -72,21 +74,47 @@ def probe_specs(case: Case) -> list[ProbeSpec]:
     ]
 
 
+@compiled()
+def weighted_pressure(position, pressure, kind, rows, px, py, radius, wall_only, fluid_kind, wall_kind):
+    """sum_j w(r_pj) p_j / sum_j w(r_pj) over particles 0..rows-1 within `radius` of (px, py) (wall
+    particles only with `wall_only`); 0 when no fluid particle is within the radius (dry)."""
+    wet = False
+    total = 0.0
+    weighted = 0.0
+    r2 = radius * radius
+    for j in range(rows):
+        dx = position[j, 0] - px
+        dy = position[j, 1] - py
+        if dx * dx + dy * dy >= r2:
+            continue
+        wet = wet or kind[j] == fluid_kind
+        if wall_only and kind[j] != wall_kind:
+            continue
+        w = weight(_NONSINGULAR, math.sqrt(dx * dx + dy * dy), radius)
+        total += w
+        weighted += w * pressure[j]
+    if not wet or total <= 0.0:
+        return 0.0
+    return weighted / total
+
+
 def pressure_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_active: int) -> float:
     """Kernel-weighted pressure of fluid and wall particles around the probe point; 0 when dry."""
     point = to_inertial(np.array([spec.position]), tank)[0]
-    d = particles.position[:n_active] - point
-    r = np.sqrt((d * d).sum(axis=1))
-    near = np.flatnonzero(r < spec.radius)
-    if near.size == 0 or not np.any(particles.kind[near] == FLUID):
-        return 0.0
-    if spec.wall_only:
-        near = near[particles.kind[near] == WALL]
-        if near.size == 0:
-            return 0.0
-    w = np.array([weight(_NONSINGULAR, float(x), spec.radius) for x in r[near]])
-    total = w.sum()
-    return float((w * particles.pressure[near]).sum() / total) if total > 0.0 else 0.0
+    return float(
+        weighted_pressure(
+            particles.position,
+            particles.pressure,
+            particles.kind,
+            n_active,
+            point[0],
+            point[1],
+            spec.radius,
+            spec.wall_only,
+            FLUID,
+            WALL,
+        )  # fmt: skip
+    )
 
 
 def elevation_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_fluid: int, l0: float) -> float:

@@ -75,9 +75,11 @@ def _stop_requests() -> Iterator[list[str]]:
 
 
 def frame_state(solver: Solver, fields: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """The fields a frame stores, each row the particle of that index at t = 0 (the solver may have
+    reordered its rows for memory locality)."""
     p = solver.particles
     available = {"position": p.position, "velocity": p.velocity, "pressure": p.pressure, "surface": p.surface}
-    return {name: available[name] for name in fields}
+    return {name: p.in_identity_order(available[name]) for name in fields}
 
 
 def diagnostics_row(stats: StepStats, wall_seconds: float) -> dict[str, float]:
@@ -180,7 +182,7 @@ def run_case(
                 writer.add_diagnostics(diagnostics_row(stats, clock - step_started))
                 if stats.n_escaped != escaped:
                     escaped = stats.n_escaped
-                    writer.set_escape_times(particles.escape_time)
+                    writer.set_escape_times(particles.in_identity_order(particles.escape_time))
                 if solver.time >= next_frame - slack:
                     writer.write_frame(solver.time, solver.tank.pose, frame_state(solver, case.output.fields))
                     next_frame += frame_interval

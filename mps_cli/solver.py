@@ -25,10 +25,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numba import prange
 
 from mps_cli import motion
 from mps_cli.case import Case
-from mps_cli.neighbors import NeighborList, find_neighbors
+from mps_cli.jit import compiled
+from mps_cli.neighbors import ROW_CAPACITY, NeighborList, find_neighbors, neighbors_within
 from mps_cli.operators import (
     GRADIENTS,
     KERNELS,
@@ -60,6 +62,61 @@ NEIGHBOR_SKIN = 0.5  # l0 beyond the largest kernel radius, for the explicit mov
 VISCOUS_LIMIT = 0.125  # dt <= 0.125 l0^2 / nu, the explicit viscous step's stability bound
 STEP_COLLAPSE = 1e-3  # an adaptive step below this share of the gravity-limited one stops the run
 BLOWUP_MINIMUM = 5  # particles: fewer leaving or outrunning at once is never a blow-up
+REORDER_CELL = 1.0  # l0: side of the cells of the space-filling order of the fluid rows
+REORDER_MINIMUM = 20  # steps between two reorderings at least
+
+
+def _spread_bits(values: np.ndarray) -> np.ndarray:
+    """Each bit k of a 32-bit value moved to bit 2k (for the Morton code)."""
+    v = values.astype(np.uint64) & np.uint64(0xFFFFFFFF)
+    for shift, mask in ((16, 0x0000FFFF0000FFFF), (8, 0x00FF00FF00FF00FF), (4, 0x0F0F0F0F0F0F0F0F),
+                        (2, 0x3333333333333333), (1, 0x5555555555555555)):  # fmt: skip
+        v = (v | (v << np.uint64(shift))) & np.uint64(mask)
+    return v
+
+
+def spatial_order(position: np.ndarray, cell: float) -> np.ndarray:
+    """Indices that sort points along a Z-order (Morton) curve through square cells of side `cell`:
+    points close in space end up close in the order, at every scale."""
+    cells = np.floor((position - position.min(axis=0)) / cell)
+    key = _spread_bits(cells[:, 0]) | (_spread_bits(cells[:, 1]) << np.uint64(1))
+    return np.argsort(key, kind="stable")
+
+
+@compiled(parallel=True)
+def outside_box(position, active, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, sides_below):
+    """Flags of the active particles whose tank coordinates b = R(-angle) (r - origin) lie outside
+    [x_low, x_high] x [y_low, y_high]; with `sides_below` finite, the x bounds only apply at
+    b_y <= sides_below (an open tank has no side wall above its rim)."""
+    n = position.shape[0]
+    outside = np.zeros(n, np.bool_)
+    for i in prange(n):
+        if not active[i]:
+            continue
+        dx = position[i, 0] - ox
+        dy = position[i, 1] - oy
+        bx = cos_a * dx + sin_a * dy
+        by = -sin_a * dx + cos_a * dy
+        beside = (bx < x_low or bx > x_high) and by <= sides_below
+        outside[i] = beside or by < y_low or by > y_high
+    return outside
+
+
+@compiled()
+def fluid_speeds(position, velocity, active):
+    """|u| of each active particle (0 for the others), and the index of the first active particle
+    with a non-finite position or velocity (-1: none)."""
+    n = position.shape[0]
+    speed = np.zeros(n)
+    bad = -1
+    for i in range(n):
+        if not active[i]:
+            continue
+        total = position[i, 0] + position[i, 1] + velocity[i, 0] + velocity[i, 1]
+        if not math.isfinite(total) and bad < 0:
+            bad = i
+        speed[i] = math.sqrt(velocity[i, 0] ** 2 + velocity[i, 1] ** 2)
+    return speed, bad
 
 
 class SimulationError(RuntimeError):
@@ -103,6 +160,7 @@ class MethodScalars:
     shift_limit: float  # m
     numerical_viscosity: float  # m^2/s
     neighbor_radius: float  # m
+    kernel_radius: float  # m, the largest of re_pnd and re_laplacian
 
     @classmethod
     def from_case(cls, case: Case) -> MethodScalars:
@@ -129,6 +187,7 @@ class MethodScalars:
             # the rate at which gravity drives motion at that scale, at every spacing.
             numerical_viscosity=m.numerical_viscosity * l0 * math.sqrt(case.fluid.gravity * l0),
             neighbor_radius=max(m.re_laplacian, m.re_pnd + NEIGHBOR_SKIN) * l0,
+            kernel_radius=max(m.re_laplacian, m.re_pnd) * l0,
         )
 
     @property
@@ -184,6 +243,7 @@ class Solver:
         self._ghost_gradient = np.zeros((particles.count, 2))
         self._max_acceleration = case.fluid.gravity  # m/s^2, fluid particles, the last step's
         self._blowup = max(BLOWUP_MINIMUM, math.ceil(solver_settings.blowup_fraction * self.n_fluid))
+        self._reordered_at = -REORDER_MINIMUM
         self._place_tank(0.0)
 
     # ---- helpers ----
@@ -205,6 +265,23 @@ class Solver:
         p.velocity[self.n_fluid :] = motion.rigid_velocity(p.position[self.n_fluid :], state)
         self.tank = state
         return state
+
+    def _reorder(self) -> None:
+        """Renumber the fluid rows along a space-filling curve, before an AMG setup.
+
+        The flow mixes the particles, and rows that started as neighbours in memory end up far
+        apart: with its fluid rows shuffled, case 1 took 56 % longer per step and its pressure solve
+        66 % longer (one Numba thread); renumbered in Z-order, either start costs within 7 % of
+        the initial lattice order, the best case. Only the fluid rows move (walls and dummies keep
+        their rows, in order along the walls); `Particles.identity` keeps each particle's identity
+        for the output. The AMG hierarchy, which numbers the same unknowns, is due for a new setup
+        anyway.
+        """
+        nf = self.n_fluid
+        order = spatial_order(self.particles.position[:nf], REORDER_CELL * self.case.particles.spacing)
+        self.particles.permute_fluid(order)
+        self._ghost_gradient[:nf] = self._ghost_gradient[:nf][order]
+        self._reordered_at = self.steps
 
     def _dummy_pressure(self) -> None:
         """Pressure of dummy particles as the gradient sees it (method.dummy_pressure)."""
@@ -286,6 +363,8 @@ class Solver:
         p, s, c = self.particles, self.scalars, self.constants
         nf, m = self.n_fluid, self.n_active
         dt = self.next_dt(until)
+        if self.ppe.setup_due and self.steps - self._reordered_at >= REORDER_MINIMUM:
+            self._reorder()
         rho = self.case.fluid.density
         pos, vel = p.position, p.velocity
         active = p.active
@@ -300,7 +379,8 @@ class Solver:
             seconds[phase] = now - clock
             clock = now
 
-        nl = find_neighbors(pos, m, s.neighbor_radius, active)
+        capacity = self.neighbors.next_capacity() if self.neighbors is not None else ROW_CAPACITY
+        nl = find_neighbors(pos, m, s.neighbor_radius, active, capacity)
         self.neighbors = nl
         lap("neighbors")
 
@@ -325,11 +405,16 @@ class Solver:
             div_velocity[nf:] = predicted
         else:
             div_velocity = vel
+        # At r* every sum up to the velocity correction uses the pairs within the kernel radius: a
+        # third of the list is skin, which would only be tested and skipped by each of them.
+        near = nl
+        if s.kernel_radius < 0.95 * nl.radius:
+            near = neighbors_within(nl, pos, s.kernel_radius)
         lap("explicit")
 
         # Number density, surface flags and velocity divergence at r* (eq. 6, 14-17).
         n_star, f, div_star, count = density_surface_divergence(
-            pos, div_velocity, nl.offsets, nl.indices, m, s.kernel, s.re_pnd, c.n0
+            pos, div_velocity, near.offsets, near.indices, m, s.kernel, s.re_pnd, c.n0
         )
         surface = classify_surface(
             n_star, f, count, m, s.surface_test, c.n0, s.alpha, s.beta, s.beta_low, self.case.method.min_neighbors
@@ -344,14 +429,14 @@ class Solver:
 
         kappa = compressibility_kappa(self.case.method.sound_speed, c.n0_laplacian, c.lam, dt)
         matrix = build_matrix(
-            pos, nl.offsets, nl.indices, m, surface, s.kernel, s.re_laplacian, kappa, c.n0_laplacian,
+            pos, near.offsets, near.indices, m, surface, s.kernel, s.re_laplacian, kappa, c.n0_laplacian,
             dry, s.neumann, s.closure,
         )  # fmt: skip
         b = source_vector(
             n_star, div_star, p.pressure, surface, m, c.n0, c.n0_laplacian, c.lam, rho, dt, s.gamma, kappa
         )
         if s.neumann:
-            b += neumann_ghost_term(pos, nl.offsets, nl.indices, m, surface, s.kernel, s.re_laplacian,
+            b += neumann_ghost_term(pos, near.offsets, near.indices, m, surface, s.kernel, s.re_laplacian,
                                     self._ghost_gradient, dry)  # fmt: skip
         x0 = np.where(surface, 0.0, p.pressure[:m])
         lap("ppe_assembly")
@@ -373,17 +458,18 @@ class Solver:
         # Pressure correction of fluid particles (eq. 12-13).
         if s.gradient in (GRADIENTS["corrected"], GRADIENTS["corrected-sum"]):
             grad = corrected_gradient(
-                pos, p.pressure, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, s.correction_floor,
+                pos, p.pressure, near.offsets, near.indices, nf, s.kernel, s.re_pnd, s.correction_floor,
                 dry, self._ghost_gradient, s.gradient == GRADIENTS["corrected-sum"],
             )  # fmt: skip
         else:
-            grad = gradient(pos, p.pressure, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient)
+            grad = gradient(pos, p.pressure, near.offsets, near.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient)
         dv = -dt / rho * grad
         if s.collision_distance > 0.0:
             vel[:nf] += dv
             pos[:nf] += dt * dv
+            # A pair beyond r_e at r* cannot close to the collision distance in one correction.
             dv = collision_guard(
-                pos, vel, p.kind, nl.offsets, nl.indices, nf, s.collision_distance, s.collision_restitution, FLUID
+                pos, vel, p.kind, near.offsets, near.indices, nf, s.collision_distance, s.collision_restitution, FLUID
             )
         vel[:nf] += dv
         pos[:nf] += dt * dv
@@ -438,17 +524,16 @@ class Solver:
         p, tank, state = self.particles, self.case.tank, self.tank
         if active is None:
             active = p.active[:nf]
-        local = motion.to_tank(p.position[:nf], state)
         low = np.array([g, g])
         high = np.array([tank.length - g, tank.height - g if tank.closed else np.inf])
-        beside = (local < low) | (local > high)
-        if not tank.closed:
-            beside[:, 0] &= local[:, 1] <= tank.height
-        outside = np.any(beside, axis=1) & active
-        if not outside.any():
-            return
+        outside = outside_box(
+            p.position[:nf], active, state.x, state.y, math.cos(state.angle), math.sin(state.angle),
+            low[0], high[0], low[1], high[1], np.inf if tank.closed else tank.height,
+        )  # fmt: skip
         index = np.flatnonzero(outside)
-        b = local[index]
+        if len(index) == 0:
+            return
+        b = motion.to_tank(p.position[index], state)
         wall_velocity = motion.rigid_velocity(p.position[index], state)
         cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)
         rotate_in = np.array([[cos_a, sin_a], [-sin_a, cos_a]])  # inertial -> tank axes
@@ -477,21 +562,24 @@ class Solver:
         p, nf, l0 = self.particles, self.n_fluid, self.case.particles.spacing
         pos, vel = p.position[:nf], p.velocity[:nf]
         active = p.active[:nf]
-        if not (np.all(np.isfinite(pos[active])) and np.all(np.isfinite(vel[active]))):
-            bad = int(np.flatnonzero(~np.isfinite(pos).all(axis=1) | ~np.isfinite(vel).all(axis=1))[0])
+        speed, bad = fluid_speeds(pos, vel, active)
+        if bad >= 0:
             raise SimulationError(
                 f"fluid particle {bad} got a NaN position or velocity at t = {self.time:.5f} s; "
                 "try a smaller time step (time.courant or time.dt)"
             )
-        local = motion.to_tank(pos, self.tank)
         x0, x1, y0, y1 = self._bounds
-        leaving = active & ((local[:, 0] < x0) | (local[:, 0] > x1) | (local[:, 1] < y0) | (local[:, 1] > y1))
+        state = self.tank
+        leaving = outside_box(
+            pos, active, state.x, state.y, math.cos(state.angle), math.sin(state.angle), x0, x1, y0, y1, np.inf
+        )
         count = int(np.count_nonzero(leaving))
         if count > self._blowup:
             i = int(np.flatnonzero(leaving)[0])
+            local = motion.to_tank(pos[i : i + 1], state)[0]
             raise SimulationError(
                 f"{count} fluid particles left the domain in one step at t = {self.time:.5f} s "
-                f"(particle {i} at tank coordinates {local[i, 0]:.4f}, {local[i, 1]:.4f} m), more than the "
+                f"(particle {i} at tank coordinates {local[0]:.4f}, {local[1]:.4f} m), more than the "
                 f"{self._blowup} that solver.blowup_fraction allows: a blow-up; try a smaller time step"
             )
         if count:
@@ -499,9 +587,7 @@ class Solver:
             vel[leaving] = 0.0
             p.pressure[:nf][leaving] = 0.0
             p.surface[:nf][leaving] = False
-            active = active & ~leaving
-        speed = np.sqrt((vel * vel).sum(axis=1))
-        speed[~active] = 0.0
+            speed[leaving] = 0.0
         courant = speed * dt / l0
         fast = courant > self.case.solver.courant_limit
         if np.count_nonzero(fast) > self._blowup:

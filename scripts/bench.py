@@ -1,21 +1,34 @@
 """Benchmark: ms per step of a case (default: the paper's case 1 at l0 = 0.003 m), by phase.
 
     python scripts/bench.py [CASE] [--steps 300] [--warmup 50] [--set key=value ...]
+    python scripts/bench.py [CASE] --sizes 0.003,0.002,0.0015,0.001 [--chart docs/scaling.png]
 
 Runs the solver with probes and streaming output to a temporary file exactly as `mps run` does,
 after `--warmup` steps that are not timed (Numba compilation, first AMG setups). Prints the median
-and mean ms per step of each phase and in all, and the mean CG iterations. Medians are robust to
-the noise of a shared machine; compare settings by running them in one session.
+and mean ms per step of each phase and in all, the mean CG iterations, and the throughput: fluid
+particle-steps per second and wall seconds per simulated second. Medians are robust to the noise
+of a shared machine; compare settings by running them in one session, one at a time.
+
+`--sizes` runs the case once per particle spacing (m), each in a process of its own so that its
+peak memory (resident set) is its own, and prints ms per step, ns per particle-step (all
+particles) and peak memory per size; `--chart` draws ns per particle-step against particles.
+The Numba thread count is NUMBA_NUM_THREADS (all cores when unset); the output says which.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from mps_cli.case import case_to_toml, load_case
@@ -34,7 +47,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300, help="timed steps")
     parser.add_argument("--warmup", type=int, default=50, help="untimed steps first")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--sizes", default=None, help="comma-separated particle spacings (m): a scaling table")
+    parser.add_argument("--chart", type=Path, default=None, help="with --sizes: PNG of ns per particle-step")
+    parser.add_argument("--json", action="store_true", help="print one JSON line of the totals instead")
     args = parser.parse_args()
+    if args.sizes:
+        scaling(args)
+        return
 
     case = load_case(args.case, args.overrides)
     solver = make_solver(case)
@@ -82,7 +101,24 @@ def main() -> None:
             rebuilds += int(stats.hierarchy_rebuilt)
         writer.finish("completed")
 
+    median_s = float(np.median(samples["total"]))
+    dt_median = float(np.median(steps_dt))
+    totals = {
+        "particles": counts["total"],
+        "fluid": counts["fluid"],
+        "ms_per_step": 1e3 * median_s,
+        "ns_per_particle_step": 1e9 * median_s / counts["total"],
+        "fluid_particle_steps_per_s": counts["fluid"] / median_s,
+        "wall_s_per_simulated_s": median_s / dt_median,
+        "cg_iterations": float(np.mean(iterations)),
+        "peak_memory_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+        "threads": numba.get_num_threads(),
+    }
+    if args.json:
+        print(json.dumps(totals))
+        return
     print(f"case: {case.title}")
+    print(f"Numba threads: {totals['threads']}")
     step = f"dt = {case.dt:.4g} s" if case.dt is not None else f"adaptive dt, median {np.median(steps_dt):.4g} s"
     print(f"particles: {counts['fluid']} fluid, {counts['total']} in all; {step}")
     print(f"steps: {args.steps} timed after {args.warmup} warm-up, to t = {solver.time:.4f} s")
@@ -94,8 +130,52 @@ def main() -> None:
         print(f"{name:16s} {np.median(values):10.3f} {values.mean():10.3f} {100 * share:6.1f}%")
     print(f"CG iterations per step: mean {np.mean(iterations):.2f}, median {np.median(iterations):.0f}")
     print(f"AMG hierarchies built: {rebuilds} in {args.steps} steps")
-    simulated = 3600 * float(np.median(steps_dt)) / np.median(samples["total"])
-    print(f"simulated seconds per wall hour at the median: {simulated:.1f}")
+    print(f"simulated seconds per wall hour at the median: {3600 / totals['wall_s_per_simulated_s']:.1f}")
+    print(
+        f"throughput: {totals['fluid_particle_steps_per_s'] / 1e6:.3f} M fluid particle-steps/s, "
+        f"{totals['wall_s_per_simulated_s']:.1f} wall s per simulated s, "
+        f"{totals['ns_per_particle_step']:.0f} ns per particle-step (all particles)"
+    )
+
+
+def scaling(args: argparse.Namespace) -> None:
+    """One benchmark per spacing, each in its own process (its own peak memory), one at a time."""
+    rows = []
+    for spacing in (float(v) for v in args.sizes.split(",")):
+        command = [sys.executable, __file__, args.case, "--json", "--steps", str(args.steps)]
+        command += ["--warmup", str(args.warmup), "--set", f"particles.spacing={spacing}"]
+        for override in args.overrides:
+            command += ["--set", override]
+        done = subprocess.run(command, capture_output=True, text=True, env=os.environ.copy())
+        if done.returncode != 0:
+            print(f"spacing {spacing}: failed\n{done.stderr.strip()}", file=sys.stderr)
+            continue
+        row = json.loads(done.stdout.strip().splitlines()[-1]) | {"spacing": spacing}
+        rows.append(row)
+        print(
+            f"l0 {spacing * 1e3:7.4f} mm  {row['particles']:7d} particles ({row['fluid']:7d} fluid)  "
+            f"{row['ms_per_step']:8.2f} ms/step  {row['ns_per_particle_step']:6.0f} ns/particle-step  "
+            f"{row['fluid_particle_steps_per_s'] / 1e6:6.3f} M fluid particle-steps/s  "
+            f"CG {row['cg_iterations']:5.1f}  peak {row['peak_memory_mb']:7.0f} MB  ({row['threads']} threads)",
+            flush=True,
+        )
+    if args.chart and rows:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 3.6))
+        ax.plot([r["particles"] for r in rows], [r["ns_per_particle_step"] for r in rows], "o-")
+        ax.set_xscale("log")
+        ax.set_ylim(bottom=0)
+        ax.set_xlabel("particles (all kinds)")
+        ax.set_ylabel("ns per particle-step")
+        ax.set_title(f"{Path(args.case).name}, {rows[0]['threads']} Numba thread(s), median of {args.steps} steps")
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(args.chart, dpi=120)
+        print(f"chart: {args.chart}")
 
 
 if __name__ == "__main__":

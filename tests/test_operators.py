@@ -123,7 +123,27 @@ def test_neighbor_lists_match_brute_force():
     nl = find_neighbors(pos, rows, 3.05 * L0)
     reference = brute_force_neighbors(pos, rows, 3.05 * L0)
     for i in range(rows):
-        assert set(nl.indices[nl.offsets[i] : nl.offsets[i + 1]].tolist()) == reference[i]
+        row = nl.indices[nl.offsets[i] : nl.offsets[i + 1]].tolist()
+        assert sorted(row) == sorted(reference[i])  # each neighbour once
+
+
+def test_neighbor_lists_of_a_crowd_beyond_the_first_row_capacity():
+    from mps_cli.neighbors import ROW_CAPACITY
+
+    # A splash squeezed together: 3 ROW_CAPACITY particles within 0.4 l0 of each other, beside a
+    # lattice, and one inactive particle in the middle that no list may contain.
+    rng = np.random.default_rng(5)
+    crowd = rng.uniform(-0.2, 0.2, (3 * ROW_CAPACITY, 2)) * L0
+    pos = np.concatenate([crowd, scattered(100)])
+    active = np.ones(len(pos), np.bool_)
+    active[7] = False
+    rows = len(pos) - 10
+    nl = find_neighbors(pos, rows, 2.1 * L0, active)
+    reference = brute_force_neighbors(pos, rows, 2.1 * L0)
+    assert np.diff(nl.offsets).max() > ROW_CAPACITY
+    for i in range(rows):
+        row = nl.indices[nl.offsets[i] : nl.offsets[i + 1]].tolist()
+        assert sorted(row) == ([] if i == 7 else sorted(reference[i] - {7}))
 
 
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
@@ -237,7 +257,10 @@ def test_ppe_matrix_matches_dense_reference_and_is_spd(kernel):
         pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0, 1.0, no_dry, False, False
     )
     for i in range(m):
-        assert np.all(np.diff(columns[indptr[i] : indptr[i + 1]]) > 0)
+        row = columns[indptr[i] : indptr[i + 1]]
+        assert len(set(row.tolist())) == len(row)
+        split = int(np.flatnonzero(row == i)[0])  # the smoother relies on the split at the diagonal
+        assert np.all(row[:split] < i) and np.all(row[split + 1 :] > i)
 
 
 def test_source_vector_is_the_mixed_source_of_eq_14():
@@ -277,37 +300,24 @@ def test_pressure_solvers_meet_their_tolerance(engine):
     assert stats.iterations < 30
 
 
-def test_two_level_preconditioner_is_symmetric():
-    from mps_cli.ppe import SOLVERS, _precondition
+@pytest.mark.parametrize(("count", "radius", "max_coarse"), [(300, 4.0, 300), (1200, 2.1, 20)])
+def test_multilevel_preconditioner_is_symmetric(count, radius, max_coarse):
+    from mps_cli.ppe import SOLVERS
 
-    pos = scattered(300)
-    m = 260
+    pos = scattered(count)
+    m = count - 40
     dirichlet = pos[:m, 1] > pos[:, 1].max() - 1.5 * L0
-    nl = find_neighbors(pos, m, 4.0 * L0)
-    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, 4.0 * L0, 0.0, 24.5)
+    nl = find_neighbors(pos, m, radius * L0)
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, radius * L0, 0.0, 24.5)
     solver = SOLVERS["numba"](1e-8, 100)
+    solver.max_coarse = max_coarse
     solver._setup(matrix)
-    P, R = solver._prolongator, solver._restriction
+    assert len(solver.levels) == (2 if max_coarse == 300 else 3)  # two levels; and with a middle one
     columns = []
     for k in range(m):
         e = np.zeros(m)
         e[k] = 1.0
-        z = np.empty(m)
-        _precondition(
-            matrix.indptr,
-            matrix.indices,
-            matrix.data,
-            P.indptr,
-            P.indices,
-            P.data,
-            R.indptr,
-            R.indices,
-            R.data,
-            solver._coarse_inverse,
-            e,
-            z,
-            np.empty(m),
-        )
+        z = solver.precondition(matrix, e)
         columns.append(z)
     M = np.array(columns).T
     assert np.allclose(M, M.T, atol=1e-10 * np.abs(M).max())

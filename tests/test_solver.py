@@ -77,3 +77,36 @@ def test_one_step_keeps_still_water_still():
     assert stats.max_courant < 0.01
     assert stats.residual <= 1e-8
     assert stats.n_surface == 199  # the top row, one particle per column
+
+
+def test_spatial_order_keeps_lattice_neighbours_close_in_memory():
+    from mps_cli.solver import spatial_order
+
+    i, j = np.meshgrid(np.arange(64), np.arange(16))
+    lattice = np.stack([i.ravel(), j.ravel()], axis=1) * L0
+    order = spatial_order(lattice, 2 * L0)
+    assert sorted(order.tolist()) == list(range(len(lattice)))
+    rank = np.empty(len(order), int)
+    rank[order] = np.arange(len(order))
+    # Row-major numbering puts the neighbour above 64 rows away; the Z-order curve, a few.
+    above = np.abs(rank[64:] - rank[:-64])
+    assert np.median(above) < 16
+
+
+def test_reordered_rows_keep_each_particle_identity_in_the_output():
+    from mps_cli.run import frame_state
+
+    case = parse_case("[motion]\nkind = 'none'\n[time]\nend = 1.0\ndt = 5e-4\n")
+    solver = make_solver(case)
+    nf = solver.n_fluid
+    start = solver.particles.position[:nf].copy()
+    rng = np.random.default_rng(2)
+    solver.particles.permute_fluid(rng.permutation(nf))  # as if the flow had mixed them
+    for _ in range(60):  # reorders at the first step and at the next AMG setup
+        solver.step()
+    p = solver.particles
+    assert not np.array_equal(p.identity[:nf], np.arange(nf))
+    written = frame_state(solver, ("position",))["position"][:nf]
+    # Still water: every particle is still where it started, so the output rows are in place.
+    assert np.abs(written - start).max() < 0.1 * L0
+    assert np.array_equal(p.in_identity_order(p.kind), np.sort(p.kind))
