@@ -2,8 +2,9 @@
 
 - `cache`: compiled code is kept on disk, so a run starts in seconds rather than a minute.
 - `error_model="numpy"`: a float division by zero gives inf or NaN, as in NumPy, instead of a
-  test and a Python exception at every division. The tests kept pair loops from being unrolled
-  and vectorised; a NaN is still caught, by the solver's check after each step.
+  ZeroDivisionError raised from inside a kernel (a traceback, not a diagnosis); the solver's check
+  after each step then stops the run with a message. (Measured on the density kernel, it does
+  not change the speed.)
 - `reorder_sums`: LLVM may reassociate sums (round-off only) to split them into vector lanes.
   Unlike full fastmath it keeps NaN and infinity, which the CG's stopping test must see.
 """

@@ -73,7 +73,7 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             counts[i + 1] = 1
             continue
         diagonal = 0.0
-        fill = start + 1  # the diagonal goes first, sorted into place below
+        fill = start + 1  # the diagonal goes first; the partition below puts it in its place
         mx = 0.0  # first moment of every neighbour present, ghosts included
         my = 0.0
         wet_x = 0.0  # ... and of the wet ones only

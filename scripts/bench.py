@@ -2,6 +2,7 @@
 
     python scripts/bench.py [CASE] [--steps 300] [--warmup 50] [--set key=value ...]
     python scripts/bench.py [CASE] --sizes 0.003,0.002,0.0015,0.001 [--chart docs/scaling.png]
+    python scripts/bench.py [CASE] --from RUN.h5 --at 4.0 [--set ...]
 
 Runs the solver with probes and streaming output to a temporary file exactly as `mps run` does,
 after `--warmup` steps that are not timed (Numba compilation, first AMG setups). Prints the median
@@ -12,6 +13,10 @@ of a shared machine; compare settings by running them in one session, one at a t
 `--sizes` runs the case once per particle spacing (m), each in a process of its own so that its
 peak memory (resident set) is its own, and prints ms per step, ns per particle-step (all
 particles) and peak memory per size; `--chart` draws ns per particle-step against particles.
+`--from RUN.h5 --at T` starts from the frame of a run of the same case nearest to T (positions,
+velocities and pressures): the first steps of a case are calm, and a developed flow costs more per
+step (case 1 at t = 4 s: about 1.4 times its first 200 steps).
+
 The Numba thread count is NUMBA_NUM_THREADS (all cores when unset); the output says which.
 """
 
@@ -35,8 +40,8 @@ from mps_cli.case import case_to_toml, load_case
 from mps_cli.geometry import particle_counts
 from mps_cli.probes import ProbeRecorder
 from mps_cli.run import diagnostics_row, frame_state, make_solver
-from mps_cli.solver import PHASES
-from mps_cli.store import ProbeInfo, RunWriter
+from mps_cli.solver import PHASES, Solver
+from mps_cli.store import ProbeInfo, RunWriter, open_run
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -50,6 +55,8 @@ def main() -> None:
     parser.add_argument("--sizes", default=None, help="comma-separated particle spacings (m): a scaling table")
     parser.add_argument("--chart", type=Path, default=None, help="with --sizes: PNG of ns per particle-step")
     parser.add_argument("--json", action="store_true", help="print one JSON line of the totals instead")
+    parser.add_argument("--from", dest="start_run", type=Path, default=None, help="start from a frame of this run")
+    parser.add_argument("--at", type=float, default=0.0, help="with --from: the frame nearest this time (s)")
     args = parser.parse_args()
     if args.sizes:
         scaling(args)
@@ -57,6 +64,8 @@ def main() -> None:
 
     case = load_case(args.case, args.overrides)
     solver = make_solver(case)
+    if args.start_run is not None:
+        start_from_frame(solver, args.start_run, args.at)
     particles = solver.particles
     recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
     counts = particle_counts(particles)
@@ -74,7 +83,7 @@ def main() -> None:
             probes=[ProbeInfo(s.name, s.kind, s.position, s.units) for s in recorder.specs],
             fields=case.output.fields,
         )
-        next_frame = case.output.frame_interval
+        next_frame = (np.floor(solver.time / case.output.frame_interval) + 1) * case.output.frame_interval
         for index in range(args.warmup + args.steps):
             begin = time.perf_counter()
             stats = solver.step()
@@ -136,6 +145,23 @@ def main() -> None:
         f"{totals['wall_s_per_simulated_s']:.1f} wall s per simulated s, "
         f"{totals['ns_per_particle_step']:.0f} ns per particle-step (all particles)"
     )
+
+
+def start_from_frame(solver: Solver, path: Path, at: float) -> None:
+    """Put the fluid of the run's frame nearest `at` into a fresh solver of the same case."""
+    with open_run(path) as f:
+        times = f["frames/time"][:]
+        k = int(np.argmin(np.abs(times - at)))
+        missing = [name for name in ("position", "velocity", "pressure") if f"frames/{name}" not in f]
+        if missing or f["frames/position"].shape[1] != solver.particles.count:
+            raise SystemExit(f"--from {path}: not a run of this case with positions, velocities and pressures")
+        state = {name: f[f"frames/{name}"][k] for name in ("position", "velocity", "pressure")}
+    p, nf = solver.particles, solver.n_fluid
+    for name in ("position", "velocity", "pressure"):
+        getattr(p, name)[:nf] = state[name][:nf]
+    solver.time = float(times[k])
+    solver._place_tank(solver.time)
+    print(f"starting from {path} at t = {solver.time:.4f} s")
 
 
 def scaling(args: argparse.Namespace) -> None:
