@@ -115,13 +115,23 @@ def _fill_rows(position, rows, radius, reach, cell_start, ordered, cell_of, ncx,
 
 
 @compiled(parallel=True)
-def _compact(slots, counts, capacity, offsets, indices):
-    """Copy the filled slots of each row into compressed-row form."""
-    for i in prange(counts.shape[0]):
-        base = i * capacity
-        start = offsets[i]
-        for k in range(counts[i]):
-            indices[start + OFFSET(k)] = slots[base + k]
+def _compact(source, row_start, offsets, indices):
+    """Compressed rows from rows stored with gaps: row i's offsets[i+1] - offsets[i] entries are
+    read from source[row_start[i]:] and written to indices[offsets[i]:]."""
+    for i in prange(offsets.shape[0] - 1):
+        read = row_start[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            indices[k] = source[read]
+            read += OFFSET(1)
+
+
+def _neighbor_list(source: np.ndarray, row_start: np.ndarray, counts: np.ndarray, radius: float) -> NeighborList:
+    """The list whose row i holds the counts[i] entries of `source` from row_start[i]."""
+    offsets = np.zeros(len(counts) + 1, OFFSET)
+    np.cumsum(counts, out=offsets[1:])
+    indices = np.empty(int(offsets[-1]), INDEX)
+    _compact(source, row_start, offsets, indices)
+    return NeighborList(offsets, indices, radius)
 
 
 @compiled(parallel=True)
@@ -141,15 +151,6 @@ def _keep_within(position, offsets, indices, radius, kept, counts):
         counts[i] = fill - offsets[i]
 
 
-@compiled(parallel=True)
-def _compact_rows(kept, wide_offsets, counts, offsets, indices):
-    for i in prange(counts.shape[0]):
-        source = wide_offsets[i]
-        for k in range(offsets[i], offsets[i + 1]):
-            indices[k] = kept[source]
-            source += OFFSET(1)
-
-
 def neighbors_within(nl: NeighborList, position: np.ndarray, radius: float) -> NeighborList:
     """The pairs of `nl` closer than `radius` at `position`: a shorter list for the sums whose kernel
     radius is below the list's (the list's skin covers the move within a step; at the moved
@@ -157,11 +158,7 @@ def neighbors_within(nl: NeighborList, position: np.ndarray, radius: float) -> N
     kept = np.empty_like(nl.indices)
     counts = np.zeros(nl.rows, OFFSET)
     _keep_within(position, nl.offsets, nl.indices, radius, kept, counts)
-    offsets = np.zeros(nl.rows + 1, OFFSET)
-    np.cumsum(counts, out=offsets[1:])
-    indices = np.empty(int(offsets[-1]), INDEX)
-    _compact_rows(kept, nl.offsets, counts, offsets, indices)
-    return NeighborList(offsets, indices, radius)
+    return _neighbor_list(kept, nl.offsets, counts, radius)
 
 
 def find_neighbors(
@@ -189,11 +186,7 @@ def find_neighbors(
         if most < capacity:
             break
         capacity = 2 * most  # crowded rows (a splash squeezed against a wall): once more, with room
-    offsets = np.zeros(rows + 1, OFFSET)
-    np.cumsum(counts, out=offsets[1:])
-    indices = np.empty(int(offsets[-1]), INDEX)
-    _compact(slots, counts, capacity, offsets, indices)
-    return NeighborList(offsets, indices, radius)
+    return _neighbor_list(slots, np.arange(rows, dtype=OFFSET) * OFFSET(capacity), counts, radius)
 
 
 def brute_force_neighbors(position: np.ndarray, rows: int, radius: float) -> list[set[int]]:

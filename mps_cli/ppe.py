@@ -324,15 +324,12 @@ class MultilevelCG(PressureSolver):
     max_coarse = 300  # unknowns of the coarsest level, solved densely (BLAS, 0.01 ms at 300)
 
     def _setup(self, matrix: sp.csr_matrix) -> None:
+        # A matrix already below max_coarse still gets one coarse level, so the V-cycle has one.
+        coarsest = max(1, min(self.max_coarse, matrix.shape[0] // 2))
         hierarchy = pyamg.smoothed_aggregation_solver(
-            matrix.sorted_indices(), symmetry="symmetric", max_levels=12, max_coarse=self.max_coarse
+            matrix.sorted_indices(), symmetry="symmetric", max_levels=12, max_coarse=coarsest
         )
         levels = hierarchy.levels
-        if len(levels) == 1:  # already small: a coarse level anyway, so that the V-cycle has one
-            hierarchy = pyamg.smoothed_aggregation_solver(
-                matrix.sorted_indices(), symmetry="symmetric", max_levels=2, max_coarse=1
-            )
-            levels = hierarchy.levels
         sizes = [level.A.shape[0] for level in levels]
         middle = [levels[c].A.tocsr().sorted_indices() for c in range(1, len(levels) - 1)]
         prolongators = [levels[c].P.tocsr().sorted_indices() for c in range(len(levels) - 1)]

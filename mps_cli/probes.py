@@ -85,12 +85,13 @@ def weighted_pressure(position, pressure, kind, rows, px, py, radius, wall_only,
     for j in range(rows):
         dx = position[j, 0] - px
         dy = position[j, 1] - py
-        if dx * dx + dy * dy >= r2:
+        d2 = dx * dx + dy * dy
+        if d2 >= r2:
             continue
         wet = wet or kind[j] == fluid_kind
         if wall_only and kind[j] != wall_kind:
             continue
-        w = weight(_NONSINGULAR, math.sqrt(dx * dx + dy * dy), radius)
+        w = weight(_NONSINGULAR, math.sqrt(d2), radius)
         total += w
         weighted += w * pressure[j]
     if not wet or total <= 0.0:

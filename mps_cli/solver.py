@@ -279,8 +279,7 @@ class Solver:
         """
         nf = self.n_fluid
         order = spatial_order(self.particles.position[:nf], REORDER_CELL * self.case.particles.spacing)
-        self.particles.permute_fluid(order)
-        self._ghost_gradient[:nf] = self._ghost_gradient[:nf][order]
+        self.particles.permute_fluid(order)  # (the ghost gradient is only ever set on wall rows)
         self._reordered_at = self.steps
 
     def _dummy_pressure(self) -> None:
