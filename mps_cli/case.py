@@ -151,6 +151,9 @@ class Motion:
     time_unit: str = _key("s", "", "unit of the motion file's time column", quiet=True, choices=("s", "ms"))
     length_unit: str = _key("m", "", "unit of the motion file's x and y columns", quiet=True, choices=("m", "cm", "mm"))
     angle_unit: str = _key("deg", "", "unit of the motion file's angle column", quiet=True, choices=("deg", "rad"))
+    scale: float = _key(
+        1.0, "", "factor on the motion file's displacements and angles (record scaling)", quiet=True, gt=0.0
+    )
 
 
 @dataclass(frozen=True)
@@ -829,7 +832,7 @@ def _check_motion(case: Case) -> None:
             raise CaseError("motion.kind = 'file' needs motion.file, a table of time, x, y, angle.")
         try:
             table = read_motion_table(
-                motion.file, motion.columns, motion.time_unit, motion.length_unit, motion.angle_unit
+                motion.file, motion.columns, motion.time_unit, motion.length_unit, motion.angle_unit, motion.scale
             )
         except MotionFileError as error:
             raise CaseError(str(error)) from None

@@ -85,7 +85,9 @@ def _components(motion: Motion) -> list[tuple[str, float, float, float, float]]:
 def _table_spline(motion: Motion) -> CubicSpline:
     """The cubic spline through a motion file's (x, y, angle) samples: continuous velocity and
     acceleration, so that the walls never jerk between samples."""
-    table = read_motion_table(motion.file, motion.columns, motion.time_unit, motion.length_unit, motion.angle_unit)
+    table = read_motion_table(
+        motion.file, motion.columns, motion.time_unit, motion.length_unit, motion.angle_unit, motion.scale
+    )
     return _spline_of(table)
 
 

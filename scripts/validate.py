@@ -35,6 +35,7 @@ from validation.hydrostatics import Hydrostatics  # noqa: E402
 from validation.natural_period import NaturalPeriod  # noqa: E402
 from validation.paper_cases import PaperCases  # noqa: E402
 from validation.runner import FULL, QUICK, ROOT, Context, Plan, Run, Study, code_version, execute, unique  # noqa: E402
+from validation.seismic import Seismic  # noqa: E402
 from validation.shapes import Shapes  # noqa: E402
 from validation.speed_accuracy import SpeedAccuracy  # noqa: E402
 from validation.stability import Gamma, Stability  # noqa: E402
@@ -56,6 +57,7 @@ def studies() -> list[Study]:
         SpeedAccuracy(),
         Convergence(),
         Shapes(),
+        Seismic(),
     ]
 
 

@@ -25,7 +25,10 @@ def test_there_are_case_files():
 def test_every_case_runs_a_few_steps(path, tmp_path):
     case = load_case(path)
     out = tmp_path / "smoke.h5"
-    end = 3 * case.dt if case.dt is not None else 0.003  # adaptive: a few steps of at most 1 ms
+    # Adaptive: liquid at rest takes the force-limited step, force_factor sqrt(l0 / g) (5 ms at a
+    # 10 cm spacing, 0.9 ms at 3 mm); three of those are a few steps.
+    first_step = min(case.time.dt_max, case.time.force_factor * (case.particles.spacing / case.fluid.gravity) ** 0.5)
+    end = 3 * case.dt if case.dt is not None else 3 * first_step
     result = CliRunner().invoke(main, ["run", str(path), "-o", str(out), "--end-time", repr(end), "-q"])
     assert result.exit_code == 0, result.output
     with h5py.File(out, "r") as f:

@@ -196,3 +196,50 @@ def test_a_motion_file_with_a_bom_keeps_its_first_row_and_roles_are_unique(tmp_p
     assert centre[0] - case.roll_center[0] == pytest.approx(0.001)
     with pytest.raises(CaseError, match="names a column twice"):
         load_case(_write(tmp_path / "d.toml", "[motion]\nfile = 'm.csv'\ncolumns = ['time', 'x', 'x']\n"))
+
+
+def _peer_record(path: Path, values, kind: str = "DISPLACEMENT", unit: str = "CM", npts=None, nga=False) -> Path:
+    """A record in the PEER strong-motion layout: three header lines, the NPTS/DT line, 5 values a line."""
+    npts = len(values) if npts is None else npts
+    count_line = f"{npts}    0.0100    NPTS, DT" if nga else f"NPTS=  {npts}, DT= .01000 SEC"
+    header = [
+        "PEER STRONG MOTION DATABASE RECORD. PROCESSING BY A TEST.",
+        "A TEST EARTHQUAKE, STATION 1, 180",
+        f"{kind} TIME HISTORY IN UNITS OF {unit}. FILTER POINTS: HP=0.2 Hz LP=15.0 Hz",
+        count_line,
+    ]
+    rows = ["".join(f"{v:15.7E}" for v in values[k : k + 5]) for k in range(0, len(values), 5)]
+    return _write(path, "\n".join(header + rows) + "\n")
+
+
+@pytest.mark.parametrize("nga", [False, True])
+def test_a_peer_displacement_record_sways_the_tank_in_cm_and_scales(tmp_path, nga):
+    t = np.arange(203) * 0.01  # 203 samples: the last line holds three
+    _peer_record(tmp_path / "quake.DT2", list(2.0 * np.sin(2 * math.pi * t / 0.8)), nga=nga)
+    case = load_case(_write(tmp_path / "c.toml", "[motion]\nfile = 'quake.DT2'\nscale = 1.5\n[time]\nend = 2.0\n"))
+    for s in (0.33, 1.27, 2.0):
+        centre = motion.to_inertial(np.array([case.roll_center]), motion.tank_state(case, s))[0]
+        assert centre[0] - case.roll_center[0] == pytest.approx(1.5 * 0.02 * math.sin(2 * math.pi * s / 0.8), abs=2e-6)
+        assert centre[1] == pytest.approx(case.roll_center[1], abs=1e-12)
+    vertical = load_case(
+        _write(tmp_path / "v.toml", "[motion]\nfile = 'quake.DT2'\ncolumns = ['y']\n[time]\nend = 1.0\n")
+    )
+    state = motion.tank_state(vertical, 0.2)
+    assert (state.x, state.y) == pytest.approx((0.0, 0.02 * math.sin(2 * math.pi * 0.2 / 0.8)), abs=2e-6)
+
+
+@pytest.mark.parametrize(
+    ("kind", "npts", "columns", "message"),
+    [
+        ("ACCELERATION", None, None, "is a PEER acceleration record \\(.AT2\\); give the record's displacement file"),
+        ("VELOCITY", None, None, "is a PEER velocity record"),
+        ("DISPLACEMENT", 300, None, "has 203 samples; its header says NPTS = 300"),
+        ("DISPLACEMENT", 150, None, "line 35: more samples than its NPTS = 150"),
+        ("DISPLACEMENT", None, "['time', 'x']", "does not fit a PEER record"),
+    ],
+)
+def test_peer_records_that_cannot_drive_the_tank_are_refused(tmp_path, kind, npts, columns, message):
+    _peer_record(tmp_path / "q.txt", [0.1] * 203, kind=kind, npts=npts)
+    extra = f"columns = {columns}\n" if columns else ""
+    with pytest.raises(CaseError, match=message):
+        load_case(_write(tmp_path / "c.toml", f"[motion]\nfile = 'q.txt'\n{extra}[time]\nend = 1.0\n"))

@@ -85,3 +85,30 @@ def test_every_run_resolves_and_has_a_cost(validation):
             case = run.case()
             assert case.time.end > 0
             assert runner.estimated_steps(case) > 0
+
+
+def test_linear_tank_response_tilts_under_a_steady_push_and_rings_at_the_first_period(validation):
+    """Linear sloshing under a ground acceleration: a slow ramp to a steady a gives the tilted
+    surface -a (x - L/2) / g and the force -M a; a short pulse leaves the wall elevation ringing at
+    the first natural period 2 pi / sqrt(g k1 tanh(k1 h))."""
+    sys.path.insert(0, str(SCRIPTS))
+    from validation.seismic import linear_tank_response
+
+    length, depth, a = 2.0, 0.6, 0.3
+    t = np.arange(0.0, 40.0, 0.02)
+    ramp = a * np.where(t < 30.0, 0.5 * (1 - np.cos(np.pi * np.minimum(t, 30.0) / 30.0)), 1.0)
+    # 200 modes: at a wall the series of x - L/2 converges like 1/modes (30 modes: 0.7 % short).
+    (left, right), force = linear_tank_response(t, ramp, length, depth, [0.0, 1.5], modes=200)
+    assert left[-1] == pytest.approx(a / 9.81 * 1.0, rel=2e-3)  # x - L/2 = -1 m
+    assert right[-1] == pytest.approx(-a / 9.81 * 0.5, rel=2e-3)
+    assert force[-1] == pytest.approx(-1000.0 * length * depth * a, rel=1e-3)
+
+    t = t[:1000]
+    pulse = np.where(t < 0.05, 1.0, 0.0)
+    (wall,), _ = linear_tank_response(t, pulse, length, depth, [0.0], modes=1)
+    i = np.flatnonzero(np.diff(np.sign(wall[1:])) != 0) + 1  # wall[i] and wall[i + 1] differ in sign
+    crossings = t[i] - wall[i] * (t[i + 1] - t[i]) / (wall[i + 1] - wall[i])
+    k1 = math.pi / length
+    assert np.median(np.diff(crossings)) * 2 == pytest.approx(
+        2 * math.pi / math.sqrt(9.81 * k1 * math.tanh(k1 * depth)), rel=1e-3
+    )

@@ -142,7 +142,7 @@ class Run:
         raw = _without_time_step(text) if self.adaptive else tomllib.loads(text)
         for override in self.overrides:
             apply_override(raw, override)
-        return case_from_dict(raw)
+        return case_from_dict(raw, base=CASES)  # a motion file is relative to the case file
 
     def describe(self) -> str:
         """`cases/x.toml` with the overrides, for the report."""
