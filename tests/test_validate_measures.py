@@ -112,3 +112,20 @@ def test_linear_tank_response_tilts_under_a_steady_push_and_rings_at_the_first_p
     assert np.median(np.diff(crossings)) * 2 == pytest.approx(
         2 * math.pi / math.sqrt(9.81 * k1 * math.tanh(k1 * depth)), rel=1e-3
     )
+
+
+def test_second_order_standing_wave_period_changes_sign_at_the_critical_depth(validation):
+    """Tadjbakhsh & Keller's amplitude correction vanishes at h/L = 0.3368 (tanh(k h) = 0.7849),
+    shortens the period of a shallower tank's wave and lengthens a deeper one's, as a^2."""
+    natural = validation["natural_period"]
+    length, a = 0.6, 0.005
+    linear = natural.linear_period
+    assert natural.second_order_period(length, 0.3368 * length, a) == pytest.approx(
+        linear(length, 0.3368 * length), rel=2e-5
+    )
+    # omega / omega_0 - 1 = T_0 / T - 1 is the correction itself, proportional to a^2.
+    shallow = linear(length, 0.06) / natural.second_order_period(length, 0.06, a) - 1
+    assert shallow > 0.0
+    assert linear(length, 0.06) / natural.second_order_period(length, 0.06, 2 * a) - 1 == pytest.approx(4 * shallow)
+    assert natural.second_order_period(length, 0.3, a) > linear(length, 0.3)
+    assert natural.first_mode_amplitude(0.6, 0.02) == pytest.approx(4 * 0.02 * 0.6 / math.pi**2)

@@ -64,10 +64,43 @@ def boundary_layer_decay(length: float, depth: float, nu: float = NU) -> float:
     return layers + 2 * nu * k**2
 
 
-def natural_run(preset: str, l0: float, ratio: float, periods: float) -> Run:
+def natural_run(
+    preset: str, l0: float, ratio: float, periods: float, more: tuple[str, ...] = (), suffix: str = ""
+) -> Run:
     scene, extra, length, depth = SHAPES[ratio]
     end = round(periods * linear_period(length, depth), 2)
-    return make_run(scene, "natural_sloshing.toml", preset, l0, end, extra=extra)
+    return make_run(scene, "natural_sloshing.toml", preset, l0, end, extra=extra + more, suffix=suffix)
+
+
+# The shallow tank's period at 3 mm, what it depends on (default preset): the shifting coefficient,
+# a start from a jittered lattice instead of a perfect one, and a tilt twice as large (slope 0.02,
+# a/h = 0.1), at 3 and 6 mm: (suffix, l0, extra overrides).
+SHALLOW_SENSITIVITY: tuple[tuple[str, float, tuple[str, ...]], ...] = (
+    ("_shift0", 0.003, ("method.shifting=0.0",)),
+    ("_shift1", 0.003, ("method.shifting=1.0",)),
+    ("_shift10", 0.003, ("method.shifting=10.0",)),
+    ("_shift40", 0.003, ("method.shifting=40.0",)),
+    ("_jitter0.1", 0.003, ("particles.jitter=0.1",)),
+    ("_jitter0.1_shift0", 0.003, ("particles.jitter=0.1", "method.shifting=0.0")),
+    ("_slope0.02", 0.003, ("fluid.surface_slope=0.02",)),
+    ("_slope0.02", 0.006, ("fluid.surface_slope=0.02",)),
+)
+
+
+def second_order_period(length: float, depth: float, amplitude: float) -> float:
+    """T1 of a standing wave of first-mode amplitude a, to second order in a k (Tadjbakhsh & Keller
+    1960, J. Fluid Mech. 8): omega = omega_0 [1 + (a k)^2 (9 T^-4 - 12 T^-2 - 3 - 2 T^2) / 64],
+    T = tanh(k h). Positive below h/L = 0.3368: a shallow tank's wave of finite height is faster."""
+    k = math.pi / length
+    t = math.tanh(k * depth)
+    correction = (amplitude * k) ** 2 * (9 / t**4 - 12 / t**2 - 3 - 2 * t**2) / 64
+    return linear_period(length, depth) / (1 + correction)
+
+
+def first_mode_amplitude(length: float, slope: float) -> float:
+    """The sin(k1 (x - L/2)) part of a tilted surface eta = slope (x - L/2): 4 slope / (k1^2 L)."""
+    k = math.pi / length
+    return 4 * slope / (k * k * length)
 
 
 def damped_cosine(t: np.ndarray, mean: float, amp: float, decay: float, period: float, phase: float) -> np.ndarray:
@@ -170,8 +203,15 @@ class NaturalPeriod(Study):
             if l0 == coarsest or p == PRESETS[0]
         }
 
+    def _sensitivity(self, plan: Plan) -> dict[str, Run]:
+        if plan.quick:  # the 3 mm runs are the point; the quick report has none
+            return {}
+        periods = plan.natural_periods
+        runs = (natural_run(PRESETS[0], l0, 0.1, periods, extra, suffix) for suffix, l0, extra in SHALLOW_SENSITIVITY)
+        return {run.name: run for run in runs}
+
     def runs(self, plan: Plan) -> list[Run]:
-        return list(self._runs(plan).values())
+        return list(self._runs(plan).values()) + list(self._sensitivity(plan).values())
 
     def analyse(self, ctx: Context) -> str:
         runs = self._runs(ctx.plan)
@@ -213,6 +253,30 @@ class NaturalPeriod(Study):
                 ax.legend(fontsize="x-small")
         axes[-1, 0].set_xlabel("t [s]")
         png = save(fig, ctx.figures, "natural_period.png")
+        sensitivity_rows = []
+        reference = runs.get((0.1, 0.003, PRESETS[0]))
+        cases = ([reference] if reference else []) + list(self._sensitivity(ctx.plan).values())
+        for run in cases:
+            data = ctx.get(run)
+            nat = natural_period(data)
+            slope = float(data.case["fluid"].get("surface_slope", 0.0))
+            length = float(data.case["tank"]["length"])
+            second = second_order_period(length, nat["depth"], first_mode_amplitude(length, slope))
+            result[run.name] = {"h_over_L": 0.1, "spacing": data.spacing, "preset": PRESETS[0], **nat}
+            result[run.name]["second_order"] = second
+            changed = [o for o in run.overrides if o.split("=")[0] in ("method.shifting", "particles.jitter")]
+            sensitivity_rows.append(
+                [
+                    f"{data.spacing * 1000:g}",
+                    f"{slope:g}",
+                    ", ".join(f"`{o}`" for o in changed) or "default",
+                    data.outcome(),
+                    f"{nat['measured']:.4f}",
+                    f"{nat['exact']:.4f} ({pct(nat['error'])})",
+                    f"{second:.4f} ({pct((nat['measured'] - second) / second)})",
+                    f"{nat['decay']:.3f}",
+                ]
+            )
         ctx.results[self.name] = result
         return "\n".join(
             [
@@ -254,5 +318,41 @@ class NaturalPeriod(Study):
                     rows,
                 ),
                 f"\n![natural sloshing]({png})\n",
+                *(_sensitivity_text(sensitivity_rows) if len(sensitivity_rows) > 1 else []),
             ]
         )
+
+
+def _sensitivity_text(rows: list[list[str]]) -> list[str]:
+    return [
+        "### The shallow tank at 3 mm: what its period depends on\n",
+        "The shallow tank at 3 mm from the 1/100 tilt misses the 2 % target. The same scene with one thing "
+        "changed at a time (default preset): the shifting coefficient `method.shifting` (20 in the preset), "
+        "a start from a jittered lattice (`particles.jitter = 0.1`: each particle moved up to 0.1 l0), and a "
+        "tilt twice as large (slope 0.02, a first-mode amplitude of 4.9 mm, a/h = 0.08). The second-order "
+        "reference is Tadjbakhsh & Keller's (1960) amplitude correction of the standing wave's frequency, "
+        "(a k)^2 (9 T^-4 - 12 T^-2 - 3 - 2 T^2) / 64 with T = tanh(k h): -0.2 % on the period at slope 0.01, "
+        "-0.9 % at 0.02 (the expansion is rough here, as the Ursell number a / (h (k h)^2) is near 1).\n",
+        table(
+            [
+                "l0 [mm]",
+                "slope",
+                "changed",
+                "status",
+                "fitted T1 [s]",
+                "linear theory [s]",
+                "second order [s]",
+                "fitted decay [1/s]",
+            ],
+            rows,
+        ),
+        "",
+        "From a perfect lattice, any shifting at all moves the period by several per cent, and not in "
+        "proportion to its coefficient; from a jittered lattice the same scene is within 1 % with or "
+        "without shifting. The 1/100 tilt raises the surface by one spacing at the walls, so the start "
+        "is a staircase of three particle levels, and from a perfect lattice the floor pressures move in steps "
+        "as whole rows of particles do. Neither the shifting of the surface rows nor that of the "
+        "particles next to the walls is the cause on its own (removing either, in a trial of the code "
+        "not kept, left -4.0 % and -3.9 %). At twice the tilt the period is within 2 % of linear theory "
+        "at both spacings and within 1 % of the second-order one.\n",
+    ]
