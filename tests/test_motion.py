@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -243,3 +244,34 @@ def test_peer_records_that_cannot_drive_the_tank_are_refused(tmp_path, kind, npt
     extra = f"columns = {columns}\n" if columns else ""
     with pytest.raises(CaseError, match=message):
         load_case(_write(tmp_path / "c.toml", f"[motion]\nfile = 'q.txt'\n{extra}[time]\nend = 1.0\n"))
+
+
+def test_a_heaved_tank_loads_its_floor_with_rho_h_times_g_plus_the_heave_acceleration(tmp_path):
+    """A PEER record used vertically (columns = ["y"]): the liquid moves with the tank, so the floor
+    pressure is rho h (g + y''(t)), the heave acceleration of the record's own spline."""
+    from scipy.interpolate import CubicSpline
+
+    from mps_cli.motion_file import read_motion_table
+    from mps_cli.post import read_probes
+    from mps_cli.run import run_case
+
+    t = np.arange(0.0, 0.8, 0.01)
+    _peer_record(tmp_path / "v.DT2", list(0.6 * np.sin(2 * math.pi * t / 0.4)))  # 6 mm, 0.15 g
+    case = load_case(
+        _write(
+            tmp_path / "heave.toml",
+            "[tank]\nlength = 0.2\nheight = 0.1\n[fluid]\ndepth = 0.06\n[particles]\nspacing = 0.004\n"
+            "[motion]\nfile = 'v.DT2'\ncolumns = ['y']\n[time]\nend = 0.7\n"
+            "[[probes]]\nname = 'floor'\nposition = [0.1, 0.0]\ntime_window = 0.01\n",
+        )
+    )
+    out = tmp_path / "heave.h5"
+    run_case(case, out)
+    with h5py.File(out, "r") as f:
+        floor = read_probes(f)["floor"]
+    record = read_motion_table(tmp_path / "v.DT2", columns=("y",))
+    expected = 1000.0 * 0.06 * (9.81 + CubicSpline(record.time, record.y)(floor.time, 2))
+    late = floor.time > 0.2  # past the start, where the liquid meets the tank's sudden motion
+    scale = 1000.0 * 9.81 * 0.06
+    assert np.max(np.abs(floor.values[late] - expected[late])) < 0.04 * scale
+    assert np.ptp(expected[late]) > 0.25 * scale  # the heave is felt: +-15 % of rho g h
