@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from .runner import PRESETS, Context, G, Plan, Run, RunData, Study, figure, make_run, pct, save, table
+from .runner import PRESETS, Context, G, Plan, Run, RunData, Study, figure, frames, make_run, pct, save, table
 
 NU = 1.01e-6  # m^2/s, the case files' water
 # h/L -> (label, overrides of cases/natural_sloshing.toml, tank length, still depth)
@@ -82,6 +82,8 @@ SHALLOW_SENSITIVITY: tuple[tuple[str, float, tuple[str, ...]], ...] = (
     ("_shift40", 0.003, ("method.shifting=40.0",)),
     ("_jitter0.1", 0.003, ("particles.jitter=0.1",)),
     ("_jitter0.1_shift0", 0.003, ("particles.jitter=0.1", "method.shifting=0.0")),
+    ("_gamma0.001", 0.003, ("method.gamma=0.001",)),
+    ("_gamma0.05", 0.003, ("method.gamma=0.05",)),
     ("_slope0.02", 0.003, ("fluid.surface_slope=0.02",)),
     ("_slope0.02", 0.006, ("fluid.surface_slope=0.02",)),
 )
@@ -95,6 +97,19 @@ def second_order_period(length: float, depth: float, amplitude: float) -> float:
     t = math.tanh(k * depth)
     correction = (amplitude * k) ** 2 * (9 / t**4 - 12 / t**2 - 3 - 2 * t**2) / 64
     return linear_period(length, depth) / (1 + correction)
+
+
+def centre_of_mass_period(data: RunData, expected: float) -> float:
+    """T1 from the liquid's horizontal centre of mass over the frames (a damped-cosine fit): the
+    whole liquid's motion, independent of any probe; mode 1 dominates it (mode n weighs as 1/n^2)."""
+    samples = [(t, float(position[:, 0].mean())) for t, position, _, _ in frames(data.path, start=0.05)]
+    if len(samples) < 20:
+        return math.nan
+    time, x = (np.array(v) for v in zip(*samples, strict=True))
+    try:
+        return fit_period(time, x, expected, 0.0)["period"]
+    except (RuntimeError, ValueError, TypeError):
+        return math.nan
 
 
 def first_mode_amplitude(length: float, slope: float) -> float:
@@ -213,6 +228,27 @@ class NaturalPeriod(Study):
     def runs(self, plan: Plan) -> list[Run]:
         return list(self._runs(plan).values()) + list(self._sensitivity(plan).values())
 
+    def _lattice_figure(self, ctx: Context, time: float = 4.0) -> str:
+        """The particles under the surface at mid-tank, 3 mm, slope 0.01, at `time`: the default, no
+        shifting, and the default from a jittered lattice."""
+        sensitivity = self._sensitivity(ctx.plan)
+        picked = {
+            "default": self._runs(ctx.plan).get((0.1, 0.003, PRESETS[0])),
+            "method.shifting = 0": sensitivity.get("natural10s_consistent_3mm_adaptive_t7.95_shift0"),
+            "particles.jitter = 0.1": sensitivity.get("natural10s_consistent_3mm_adaptive_t7.95_jitter0.1"),
+        }
+        fig, axes = figure(7.5, 4.2, nrows=3, sharex=True)
+        for ax, (label, run) in zip(axes, picked.items(), strict=True):
+            if run is None:
+                continue
+            t, position, _, pressure = min(frames(ctx.get(run).path), key=lambda frame: abs(frame[0] - time))
+            keep = (position[:, 0] > 0.24) & (position[:, 0] < 0.36) & (position[:, 1] > 0.035)
+            ax.scatter(position[keep, 0], position[keep, 1], c=pressure[keep], s=4, cmap="viridis", vmin=0, vmax=300)
+            ax.set_aspect("equal")
+            ax.set_title(f"{label}, t = {t:.2f} s (colour: pressure, 0-300 Pa)", fontsize="small", loc="left")
+        axes[-1].set_xlabel("x [m]")
+        return save(fig, ctx.figures, "natural_period_lattice.png")
+
     def analyse(self, ctx: Context) -> str:
         runs = self._runs(ctx.plan)
         rows, result = [], {}
@@ -253,7 +289,7 @@ class NaturalPeriod(Study):
                 ax.legend(fontsize="x-small")
         axes[-1, 0].set_xlabel("t [s]")
         png = save(fig, ctx.figures, "natural_period.png")
-        sensitivity_rows = []
+        sensitivity_rows, spread = [], 0.0  # spread: the largest |centre-of-mass T1 - probe T1| / T1
         reference = runs.get((0.1, 0.003, PRESETS[0]))
         cases = ([reference] if reference else []) + list(self._sensitivity(ctx.plan).values())
         for run in cases:
@@ -264,7 +300,12 @@ class NaturalPeriod(Study):
             second = second_order_period(length, nat["depth"], first_mode_amplitude(length, slope))
             result[run.name] = {"h_over_L": 0.1, "spacing": data.spacing, "preset": PRESETS[0], **nat}
             result[run.name]["second_order"] = second
-            changed = [o for o in run.overrides if o.split("=")[0] in ("method.shifting", "particles.jitter")]
+            centre = centre_of_mass_period(data, nat["exact"])
+            result[run.name]["centre_of_mass_period"] = centre
+            spread = max(spread, abs(centre - nat["measured"]) / nat["exact"])
+            changed = [
+                o for o in run.overrides if o.split("=")[0] in ("method.shifting", "particles.jitter", "method.gamma")
+            ]
             sensitivity_rows.append(
                 [
                     f"{data.spacing * 1000:g}",
@@ -274,9 +315,11 @@ class NaturalPeriod(Study):
                     f"{nat['measured']:.4f}",
                     f"{nat['exact']:.4f} ({pct(nat['error'])})",
                     f"{second:.4f} ({pct((nat['measured'] - second) / second)})",
+                    f"{centre:.4f} ({pct((centre - nat['exact']) / nat['exact'])})",
                     f"{nat['decay']:.3f}",
                 ]
             )
+        lattice_png = self._lattice_figure(ctx) if len(sensitivity_rows) > 1 else ""
         ctx.results[self.name] = result
         return "\n".join(
             [
@@ -318,12 +361,12 @@ class NaturalPeriod(Study):
                     rows,
                 ),
                 f"\n![natural sloshing]({png})\n",
-                *(_sensitivity_text(sensitivity_rows) if len(sensitivity_rows) > 1 else []),
+                *(_sensitivity_text(sensitivity_rows, spread, lattice_png) if len(sensitivity_rows) > 1 else []),
             ]
         )
 
 
-def _sensitivity_text(rows: list[list[str]]) -> list[str]:
+def _sensitivity_text(rows: list[list[str]], spread: float, lattice_png: str) -> list[str]:
     return [
         "### The shallow tank at 3 mm: what its period depends on\n",
         "The shallow tank at 3 mm from the 1/100 tilt misses the 2 % target. The same scene with one thing "
@@ -342,17 +385,23 @@ def _sensitivity_text(rows: list[list[str]]) -> list[str]:
                 "fitted T1 [s]",
                 "linear theory [s]",
                 "second order [s]",
+                "centre of mass T1 [s] (vs linear)",
                 "fitted decay [1/s]",
             ],
             rows,
         ),
         "",
-        "From a perfect lattice, any shifting at all moves the period by several per cent, and not in "
-        "proportion to its coefficient; from a jittered lattice the same scene is within 1 % with or "
-        "without shifting. The 1/100 tilt raises the surface by one spacing at the walls, so the start "
-        "is a staircase of three particle levels, and from a perfect lattice the floor pressures move in steps "
-        "as whole rows of particles do. Neither the shifting of the surface rows nor that of the "
-        "particles next to the walls is the cause on its own (removing either, in a trial of the code "
-        "not kept, left -4.0 % and -3.9 %). At twice the tilt the period is within 2 % of linear theory "
-        "at both spacings and within 1 % of the second-order one.\n",
+        "The centre-of-mass column fits the liquid's mean horizontal position instead of the floor pressures:"
+        f" the same answer within {100 * spread:.1f} %, so the period is the liquid's, not a probe's. From a "
+        "perfect lattice, any shifting at all moves the period by several per cent, and not in proportion to "
+        "its coefficient; from a jittered lattice the same scene is within 1.5 % with or without shifting "
+        "(either measure). The 1/100 tilt raises the surface by one spacing at the walls, so the start is a "
+        "staircase of three particle levels, and from a perfect lattice the floor pressures move in steps as "
+        "whole rows of particles do. Neither the shifting of the surface rows nor that of the particles next "
+        "to the walls is the cause on its own (removing either, in a trial of the code not kept, left -4.0 % "
+        "and -3.9 %), and neither is the weight of the density-error source (`method.gamma`, in the table). "
+        "With shifting, the particles keep (from a jittered start: regain) lattice domains, square or "
+        "sheared; without it they become amorphous (figure). At twice the tilt the probes' period is "
+        "within 2 % of linear theory at both spacings and within 1 % of the second-order one.\n",
+        f"![particles under the surface at mid-tank, 3 mm]({lattice_png})\n",
     ]
