@@ -400,8 +400,14 @@ def _sensitivity_text(rows: list[list[str]], spread: float, lattice_png: str) ->
         "whole rows of particles do. Neither the shifting of the surface rows nor that of the particles next "
         "to the walls is the cause on its own (removing either, in a trial of the code not kept, left -4.0 % "
         "and -3.9 %), and neither is the weight of the density-error source (`method.gamma`, in the table). "
-        "With shifting, the particles keep (from a jittered start: regain) lattice domains, square or "
-        "sheared; without it they become amorphous (figure). At twice the tilt the probes' period is "
-        "within 2 % of linear theory at both spacings and within 1 % of the second-order one.\n",
+        "With shifting the lattice domains are stretched on average (the second moment of the weights, sum w "
+        "dx^2 / sum w dy^2, is 1.03-1.04 in the interior from t = 2 s on, against 1.00 without shifting), "
+        "which makes the MPS Laplacian and divergence anisotropic; but neither a PPE Laplacian whose pair "
+        "weights make every complete neighbourhood's second moment isotropic (-4.7 % at 3 mm, -0.7 % at 6 mm)"
+        " nor a divergence corrected with the gradient's matrix (-4.5 %; -2.9 % at 6 mm) brings the period "
+        "back (trials of the code, not kept). With shifting, the particles keep (from a jittered start: "
+        "regain) lattice domains, square or sheared; without it they become amorphous (figure). At twice the "
+        "tilt the probes' period is within 2 % of linear theory at both spacings and within 1 % of the "
+        "second-order one.\n",
         f"![particles under the surface at mid-tank, 3 mm]({lattice_png})\n",
     ]
