@@ -80,7 +80,9 @@ SHALLOW_SENSITIVITY: tuple[tuple[str, float, tuple[str, ...]], ...] = (
     ("_shift1", 0.003, ("method.shifting=1.0",)),
     ("_shift10", 0.003, ("method.shifting=10.0",)),
     ("_shift40", 0.003, ("method.shifting=40.0",)),
+    ("_jitter0.01", 0.003, ("particles.jitter=0.01",)),
     ("_jitter0.1", 0.003, ("particles.jitter=0.1",)),
+    ("_jitter0.2", 0.003, ("particles.jitter=0.2",)),
     ("_jitter0.1_shift0", 0.003, ("particles.jitter=0.1", "method.shifting=0.0")),
     ("_gamma0.001", 0.003, ("method.gamma=0.001",)),
     ("_gamma0.05", 0.003, ("method.gamma=0.05",)),
@@ -371,7 +373,7 @@ def _sensitivity_text(rows: list[list[str]], spread: float, lattice_png: str) ->
         "### The shallow tank at 3 mm: what its period depends on\n",
         "The shallow tank at 3 mm from the 1/100 tilt misses the 2 % target. The same scene with one thing "
         "changed at a time (default preset): the shifting coefficient `method.shifting` (20 in the preset), "
-        "a start from a jittered lattice (`particles.jitter = 0.1`: each particle moved up to 0.1 l0), and a "
+        "a start from a jittered lattice (`particles.jitter`: each particle moved up to that many l0), and a "
         "tilt twice as large (slope 0.02, a first-mode amplitude of 4.9 mm, a/h = 0.08). The second-order "
         "reference is Tadjbakhsh & Keller's (1960) amplitude correction of the standing wave's frequency, "
         "(a k)^2 (9 T^-4 - 12 T^-2 - 3 - 2 T^2) / 64 with T = tanh(k h): -0.2 % on the period at slope 0.01, "
@@ -394,20 +396,22 @@ def _sensitivity_text(rows: list[list[str]], spread: float, lattice_png: str) ->
         "The centre-of-mass column fits the liquid's mean horizontal position instead of the floor pressures:"
         f" the same answer within {100 * spread:.1f} %, so the period is the liquid's, not a probe's. From a "
         "perfect lattice, any shifting at all moves the period by several per cent, and not in proportion to "
-        "its coefficient; from a jittered lattice the same scene is within 1.5 % with or without shifting "
-        "(either measure). The 1/100 tilt raises the surface by one spacing at the walls, so the start is a "
-        "staircase of three particle levels, and from a perfect lattice the floor pressures move in steps as "
-        "whole rows of particles do. Neither the shifting of the surface rows nor that of the particles next "
-        "to the walls is the cause on its own (removing either, in a trial of the code not kept, left -4.0 % "
-        "and -3.9 %), and neither is the weight of the density-error source (`method.gamma`, in the table). "
-        "With shifting the lattice domains are stretched on average (the second moment of the weights, sum w "
-        "dx^2 / sum w dy^2, is 1.03-1.04 in the interior from t = 2 s on, against 1.00 without shifting), "
-        "which makes the MPS Laplacian and divergence anisotropic; but neither a PPE Laplacian whose pair "
-        "weights make every complete neighbourhood's second moment isotropic (-4.7 % at 3 mm, -0.7 % at 6 mm)"
-        " nor a divergence corrected with the gradient's matrix (-4.5 %; -2.9 % at 6 mm) brings the period "
-        "back (trials of the code, not kept). With shifting, the particles keep (from a jittered start: "
-        "regain) lattice domains, square or sheared; without it they become amorphous (figure). At twice the "
-        "tilt the probes' period is within 2 % of linear theory at both spacings and within 1 % of the "
-        "second-order one.\n",
+        "its coefficient. From a lattice perturbed at all, the same scene is within 1.5 % with or without "
+        "shifting (either measure): a jitter of 0.01 l0 (30 micrometres) is enough. The defect belongs to the"
+        " exactly regular start, which shifting then keeps in order; `particles.jitter = 0.01` avoids it (the"
+        " default stays 0, so that every other result of this report keeps its start). The 1/100 tilt raises "
+        "the surface by one spacing at the walls, so the start is a staircase of three particle levels, and "
+        "from a perfect lattice the floor pressures move in steps as whole rows of particles do. Neither the "
+        "shifting of the surface rows nor that of the particles next to the walls is the cause on its own "
+        "(removing either, in a trial of the code not kept, left -4.0 % and -3.9 %), and neither is the "
+        "weight of the density-error source (`method.gamma`, in the table). With shifting the lattice domains"
+        " are stretched on average (the second moment of the weights, sum w dx^2 / sum w dy^2, is 1.03-1.04 "
+        "in the interior from t = 2 s on, against 1.00 without shifting), which makes the MPS Laplacian and "
+        "divergence anisotropic; but neither a PPE Laplacian whose pair weights make every complete "
+        "neighbourhood's second moment isotropic (-4.7 % at 3 mm, -0.7 % at 6 mm) nor a divergence corrected "
+        "with the gradient's matrix (-4.5 %; -2.9 % at 6 mm) brings the period back (trials of the code, not "
+        "kept). With shifting, the particles keep (from a jittered start: regain) lattice domains, square or "
+        "sheared; without it they become amorphous (figure). At twice the tilt the probes' period is within 2"
+        " % of linear theory at both spacings and within 1 % of the second-order one.\n",
         f"![particles under the surface at mid-tank, 3 mm]({lattice_png})\n",
     ]
