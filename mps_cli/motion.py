@@ -82,9 +82,10 @@ def _components(motion: Motion) -> list[tuple[str, float, float, float, float]]:
     ]
 
 
-def _table_spline(motion: Motion) -> CubicSpline:
+def table_spline(motion: Motion) -> CubicSpline:
     """The cubic spline through a motion file's (x, y, angle) samples: continuous velocity and
-    acceleration, so that the walls never jerk between samples."""
+    acceleration, so that the walls never jerk between samples. `spline(t, order)` has the columns
+    x [m], y [m], angle [rad]; the solver moves the tank with it."""
     table = read_motion_table(
         motion.file, motion.columns, motion.time_unit, motion.length_unit, motion.angle_unit, motion.scale
     )
@@ -104,7 +105,7 @@ def excitation(case: Case, t: float) -> np.ndarray:
     motion = case.motion
     out = np.zeros((3, 3))
     if motion.kind == "file":
-        spline = _table_spline(motion)
+        spline = table_spline(motion)
         for order in range(3):
             out[:, order] = spline(t, order)
         return out

@@ -7,6 +7,7 @@ tests choose (a rolled tank, a known pressure signal).
 
 from __future__ import annotations
 
+import csv
 import math
 from pathlib import Path
 
@@ -54,6 +55,12 @@ frame_interval = 0.005
 """12 x 12 cells of 5 mm, 4 particles deep, 100 steps of 1 ms: about half a second per run."""
 
 _RUNS: dict[str, Path] = {}
+
+
+def read_rows(path: Path) -> list[dict[str, str]]:
+    """The rows of a CSV file (a sweep's summary) as dictionaries."""
+    with path.open(newline="") as stream:
+        return list(csv.DictReader(stream))
 
 
 def write_tiny_case(folder: Path, text: str = TINY_CASE) -> Path:

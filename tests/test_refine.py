@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from collections.abc import Callable
@@ -16,7 +15,7 @@ from mps_cli.cli import main
 from mps_cli.modes import first_period
 from mps_cli.post.sweep import Step, bisect_peak, next_step
 
-from .conftest_post import write_tiny_case
+from .conftest_post import read_rows, write_tiny_case
 
 T1 = 1.37  # s, natural period of the synthetic oscillator
 ZETA = 0.05  # damping ratio
@@ -136,11 +135,6 @@ def test_an_interrupted_round_stops_the_refinement() -> None:
 
 def invoke(*args: object) -> object:
     return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
-
-
-def read_rows(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="") as stream:
-        return list(csv.DictReader(stream))
 
 
 @pytest.fixture

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 import sys
@@ -26,7 +25,7 @@ from mps_cli.post.sweep import (
     usable_cores,
 )
 
-from .conftest_post import synthetic_run, write_tiny_case
+from .conftest_post import read_rows, synthetic_run, write_tiny_case
 
 
 def invoke(*args: object) -> object:
@@ -36,11 +35,6 @@ def invoke(*args: object) -> object:
 def _env_limit() -> int | None:
     value = os.environ.get("NUMBA_NUM_THREADS")
     return int(value) if value else None
-
-
-def read_rows(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="") as stream:
-        return list(csv.DictReader(stream))
 
 
 @pytest.fixture

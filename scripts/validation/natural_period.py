@@ -114,10 +114,16 @@ def centre_of_mass_period(data: RunData, expected: float) -> float:
         return math.nan
 
 
+def tilt_coefficient(length: float, m: int) -> float:
+    """c_m of x - L/2 = sum_m c_m sin(k_m (x - L/2)) on [0, L], the antisymmetric sloshing modes,
+    k_m = (2m - 1) pi / L: c_m = 4 (-1)^(m+1) / (k_m^2 L)."""
+    k = (2 * m - 1) * math.pi / length
+    return 4.0 * (-1) ** (m + 1) / (k * k * length)
+
+
 def first_mode_amplitude(length: float, slope: float) -> float:
-    """The sin(k1 (x - L/2)) part of a tilted surface eta = slope (x - L/2): 4 slope / (k1^2 L)."""
-    k = math.pi / length
-    return 4 * slope / (k * k * length)
+    """The sin(k1 (x - L/2)) part of a tilted surface eta = slope (x - L/2)."""
+    return slope * tilt_coefficient(length, 1)
 
 
 def damped_cosine(t: np.ndarray, mean: float, amp: float, decay: float, period: float, phase: float) -> np.ndarray:
@@ -220,12 +226,15 @@ class NaturalPeriod(Study):
             if l0 == coarsest or p == PRESETS[0]
         }
 
-    def _sensitivity(self, plan: Plan) -> dict[str, Run]:
+    def _sensitivity(self, plan: Plan) -> dict[tuple[str, float], Run]:
+        """The SHALLOW_SENSITIVITY runs by (suffix, l0)."""
         if plan.quick:  # the 3 mm runs are the point; the quick report has none
             return {}
         periods = plan.natural_periods
-        runs = (natural_run(PRESETS[0], l0, 0.1, periods, extra, suffix) for suffix, l0, extra in SHALLOW_SENSITIVITY)
-        return {run.name: run for run in runs}
+        return {
+            (suffix, l0): natural_run(PRESETS[0], l0, 0.1, periods, extra, suffix)
+            for suffix, l0, extra in SHALLOW_SENSITIVITY
+        }
 
     def runs(self, plan: Plan) -> list[Run]:
         return list(self._runs(plan).values()) + list(self._sensitivity(plan).values())
@@ -236,8 +245,8 @@ class NaturalPeriod(Study):
         sensitivity = self._sensitivity(ctx.plan)
         picked = {
             "default": self._runs(ctx.plan).get((0.1, 0.003, PRESETS[0])),
-            "method.shifting = 0": sensitivity.get("natural10s_consistent_3mm_adaptive_t7.95_shift0"),
-            "particles.jitter = 0.1": sensitivity.get("natural10s_consistent_3mm_adaptive_t7.95_jitter0.1"),
+            "method.shifting = 0": sensitivity.get(("_shift0", 0.003)),
+            "particles.jitter = 0.1": sensitivity.get(("_jitter0.1", 0.003)),
         }
         fig, axes = figure(7.5, 4.2, nrows=3, sharex=True)
         for ax, (label, run) in zip(axes, picked.items(), strict=True):
@@ -254,11 +263,13 @@ class NaturalPeriod(Study):
     def analyse(self, ctx: Context) -> str:
         runs = self._runs(ctx.plan)
         rows, result = [], {}
+        fitted: dict[str, dict[str, Any]] = {}  # natural_period() of each run, for the sensitivity table
         fig, axes = figure(7.5, 3.0 * len(SHAPES), nrows=len(SHAPES), squeeze=False)
         plotted = max(ctx.plan.natural_spacings)  # where every preset ran
         for (ratio, l0, preset), run in runs.items():
             data = ctx.get(run)
             nat = natural_period(data)
+            fitted[run.name] = dict(nat)
             if data.status != "completed":  # a fit to a run stopped within a period or two means nothing
                 nat.update(measured=math.nan, error=math.nan, error_effective=math.nan, decay=math.nan)
             result[run.name] = {"h_over_L": ratio, "spacing": l0, "preset": preset, **nat}
@@ -296,7 +307,7 @@ class NaturalPeriod(Study):
         cases = ([reference] if reference else []) + list(self._sensitivity(ctx.plan).values())
         for run in cases:
             data = ctx.get(run)
-            nat = natural_period(data)
+            nat = fitted.get(run.name) or natural_period(data)
             slope = float(data.case["fluid"].get("surface_slope", 0.0))
             length = float(data.case["tank"]["length"])
             second = second_order_period(length, nat["depth"], first_mode_amplitude(length, slope))

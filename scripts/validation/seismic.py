@@ -9,6 +9,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from .natural_period import tilt_coefficient
 from .runner import RHO, Context, G, Plan, Run, RunData, Study, figure, fmt, pct, save, table
 
 CASE_FILE = "seismic_tank.toml"
@@ -43,7 +44,7 @@ def linear_tank_response(
     for m in range(1, modes + 1):
         k = (2 * m - 1) * math.pi / length
         omega2 = gravity * k * math.tanh(k * depth)
-        c = 4.0 * (-1) ** (m + 1) / (k * k * length)
+        c = tilt_coefficient(length, m)
         _, z, _ = lsim(([-(omega2 / gravity) * c], [1.0, 0.0, omega2]), ground_acceleration, time)
         for elevation, x in zip(elevations, points, strict=True):
             elevation += z * math.sin(k * (x - 0.5 * length))
@@ -61,18 +62,17 @@ def _runs(plan: Plan) -> list[Run]:
 
 
 def _theory(data: RunData, points: Sequence[float]) -> tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]:
-    """Ground displacement and linear theory on a 1 ms grid, from the motion the run applied."""
-    from scipy.interpolate import CubicSpline
+    """Ground displacement and linear theory on a 1 ms grid, from the motion the run applied (the
+    solver's own interpolant of the record)."""
+    from mps_cli.case import case_from_dict
+    from mps_cli.motion import table_spline
 
-    from mps_cli.motion_file import read_motion_table
-
-    motion = data.case["motion"]
-    record = read_motion_table(motion["file"], scale=float(motion.get("scale", 1.0)))
-    spline = CubicSpline(record.time, record.x)  # the interpolant the solver uses (mps_cli.motion)
+    case = case_from_dict(data.case)
+    spline = table_spline(case.motion)
     time = np.arange(0.0, data.simulated + 5e-4, 1e-3)
-    length, depth = float(data.case["tank"]["length"]), float(data.case["fluid"]["depth"])
-    elevations, force = linear_tank_response(time, spline(time, 2), length, depth, points)
-    return time, spline(time), elevations, force
+    sway, acceleration = spline(time)[:, 0], spline(time, 2)[:, 0]
+    elevations, force = linear_tank_response(time, acceleration, case.tank.length, case.still_depth, points)
+    return time, sway, elevations, force
 
 
 class Seismic(Study):
@@ -84,11 +84,12 @@ class Seismic(Study):
     def analyse(self, ctx: Context) -> str:
         runs = [ctx.get(run) for run in _runs(ctx.plan)]
         depth = float(runs[0].case["fluid"]["depth"])
-        probes = {"H_left": 0.2, "H_right": 9.8}
+        probes = {p["name"]: float(p["position"][0]) for p in runs[0].case["probes"] if p.get("kind") == "elevation"}
         time, ground, elevations, force = _theory(runs[0], list(probes.values()))
         theory = dict(zip(probes, elevations, strict=True))
         result: dict = {}
         rows = []
+        late_surfaces: dict[str, np.ndarray] = {}  # H_left after 10 s, per run, to compare the spacings
         for data in runs:
             entry: dict = {"status": data.status, "reached": data.simulated, "spacing": data.spacing}
             for name in probes:
@@ -121,7 +122,7 @@ class Seismic(Study):
                 left = data.probes["H_left"]
                 measured_late = np.interp(late_grid, left.time, left.values - depth)
                 entry["H_left lead after 10 s"] = _lead(late_grid, measured_late, time, theory["H_left"])
-                entry["H_left late"] = measured_late
+                late_surfaces[data.name] = measured_late
             shear = data.probes["tank_load.fx"]
             expected = np.interp(shear.time, time, force)
             late = shear.time > 1.0  # the record's first second is weak, and the start has a pressure transient
@@ -132,12 +133,10 @@ class Seismic(Study):
             entry["wall_seconds"] = data.wall
             result[data.name] = entry
         between = math.nan
-        if len(runs) > 1 and all("H_left late" in result[d.name] for d in runs[:2]):
-            a, b = (result[d.name]["H_left late"] for d in runs[:2])
+        if len(runs) > 1 and all(d.name in late_surfaces for d in runs[:2]):
+            a, b = (late_surfaces[d.name] for d in runs[:2])
             size = min(a.size, b.size)
             between = float(np.sqrt(np.mean((a[:size] - b[:size]) ** 2)))
-        for d in runs:
-            result[d.name].pop("H_left late", None)
         result["H_left rms between spacings after 10 s"] = between
         ctx.results[self.name] = result
 
