@@ -95,11 +95,11 @@ class ParticleSettings:
     )
     # Ensembles: runs that differ only by a seeded perturbation of the initial fluid lattice. At most
     # 0.2 l0, so that a particle stays in its own lattice cell and at least 0.8 l0 from a wall line.
-    jitter: float = _key(
-        0.0,
+    jitter: float | None = _key(
+        None,
         "l0",
-        "uniform random offset of each fluid particle's start, per component, up to this",
-        quiet=True,
+        "uniform random offset of each fluid particle's start, per component, up to this (default: the "
+        "method preset's: 0.01 for consistent, 0 for the paper's presets)",
         ge=0.0,
         le=0.2,
     )
@@ -196,6 +196,11 @@ _PAPER: dict[str, Any] = {
     "shift_band": False,
     "numerical_viscosity": 0.0,
 }
+# The fluid's start, per preset: an exactly regular lattice is a degenerate state that particle
+# shifting keeps in order (stretched lattice domains), and small-amplitude sloshing from it runs 4-5 %
+# fast in a shallow tank at 3 mm (docs/validation.md, natural period); any perturbation of 0.01 l0 or
+# more avoids it. The paper's presets keep the paper's exact lattice.
+START_JITTER: dict[str, float] = {"consistent": 0.01, "zhang-wan-2012": 0.0, "koshizuka-oka-1996": 0.0}
 PRESETS: dict[str, dict[str, Any]] = {
     "consistent": {
         **_PAPER,
@@ -556,6 +561,19 @@ def parse_case(
     return case_from_dict(raw, base)
 
 
+def parse_stored_case(text: str, overrides: list[str] | tuple[str, ...] = (), source: str = "<run file>") -> Case:
+    """The case stored in a run file (see `parse_case`). A file written before `particles.jitter`
+    defaulted to the preset's start does not name its jitter, and it ran from the exact lattice:
+    for it the jitter is 0, not the default of today's preset."""
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise CaseError(f"{source}: TOML syntax error: {error}.") from None
+    if "jitter" not in raw.get("particles", {}):
+        overrides = ("particles.jitter=0.0", *overrides)
+    return parse_case(text, overrides, source)
+
+
 def apply_override(raw: dict[str, Any], override: str) -> None:
     """Apply one `key=value` override (the value in TOML syntax) to the raw case dictionary.
 
@@ -644,6 +662,10 @@ def case_from_dict(raw: dict[str, Any], base: Path | None = None) -> Case:
     if "tank" in values and values["tank"].vertices is not None:
         values["tank"] = _polygon_extent(values["tank"], raw.get("tank", {}))
     case = Case(**values)
+    if case.particles.jitter is None:
+        # The preset's start: written into the resolved case, so it reads back the same.
+        jitter = START_JITTER[case.method.preset]
+        case = dataclasses.replace(case, particles=dataclasses.replace(case.particles, jitter=jitter))
     if case.motion.center is None and case.motion.kind in ("roll", "combined", "file"):
         # The default centre is written into the resolved case, so it reads back the same.
         case = dataclasses.replace(case, motion=dataclasses.replace(case.motion, center=case.roll_center))

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mps_cli import __version__
-from mps_cli.case import Case, CaseError, case_to_toml, parse_case
+from mps_cli.case import Case, CaseError, case_to_toml, parse_stored_case
 from mps_cli.geometry import case_constants, initial_particles, particle_counts
 from mps_cli.probes import ProbeRecorder
 from mps_cli.solver import PHASES, SimulationError, Solver, SolverState, StepStats
@@ -473,9 +473,9 @@ def plan_resume(path: str | Path, end_time: float | None = None) -> ResumePlan:
         if record is None:
             raise ResumeError(_no_state_reason(path, f))
         try:
-            stored = parse_case(str(attrs["case"]), source=f"the case stored in {path}")
+            stored = parse_stored_case(str(attrs["case"]), source=f"the case stored in {path}")
             overrides = [] if end_time is None else [f"time.end={end_time!r}"]
-            case = parse_case(str(attrs["case"]), overrides, source=f"the case stored in {path}")
+            case = parse_stored_case(str(attrs["case"]), overrides, source=f"the case stored in {path}")
         except CaseError as error:
             raise ResumeError(f"{path} cannot be resumed: {error}") from None
         if status == "completed" and (end_time is None or end_time <= stored.time.end):

@@ -86,8 +86,8 @@ def test_papers_gradient_errs_in_proportion_to_the_strain():
 def test_free_sloshing_has_the_natural_period_of_linear_theory():
     """cases/natural_sloshing.toml at l0 = 6 mm (50 x 25 particles) for 1.5 s, adaptive dt: the
     fluid's centre of mass x follows a damped cosine whose period is within 3 % of
-    omega^2 = g k tanh(k h), k = pi / L. Measured: -2.2 %, about half of it the wall particles on
-    the tank boundary, which leave the liquid L - l0 long."""
+    omega^2 = g k tanh(k h), k = pi / L. Measured: -1.7 % (-1.7 % from the exact lattice too), most
+    of it the wall particles on the tank boundary, which leave the liquid L - l0 long."""
     case = load_case(CASES / "natural_sloshing.toml", ["particles.spacing=0.006", "time.end=1.5"])
     assert case.dt is None
     solver = make_solver(case)
@@ -111,7 +111,7 @@ def test_free_sloshing_has_the_natural_period_of_linear_theory():
         fits.append((float(np.sum((damped(t, *fitted) - x) ** 2)), fitted))
     fitted = min(fits, key=lambda fit: fit[0])[1]
     assert fitted[3] == pytest.approx(theory, rel=0.03)
-    assert 0.0 < fitted[2] < 0.5  # decays, slowly (0.07/s measured)
+    assert 0.0 < fitted[2] < 0.5  # decays, slowly (0.02-0.03/s measured)
 
 
 def still_tank(tmp_path, preset: str, dt: float):

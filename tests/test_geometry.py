@@ -24,7 +24,7 @@ def test_case1_has_the_papers_particle_counts():
 
 
 def test_layers_sit_on_and_outside_the_boundary():
-    case = parse_case("")
+    case = parse_case("[particles]\njitter = 0.0\n")  # the exact lattice, not the default preset's start
     p = initial_particles(case)
     wall = p.body_position[p.kind == WALL]
     on_boundary = (
@@ -103,7 +103,7 @@ def test_roll_keeps_its_axis_fixed_and_velocity_is_rigid():
 
 
 def test_tilted_surface_follows_its_slope_and_keeps_the_mean_depth():
-    case = load_case(CASES / "natural_sloshing.toml")
+    case = load_case(CASES / "natural_sloshing.toml", ["particles.jitter=0.0"])  # the exact lattice
     particles = initial_particles(case)
     fluid = particles.kind == FLUID
     x, y = particles.position[fluid, 0], particles.position[fluid, 1]

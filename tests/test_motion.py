@@ -178,7 +178,7 @@ def test_a_tank_that_starts_displaced_carries_its_liquid():
     from mps_cli.run import make_solver
 
     case = parse_case(
-        "[tank]\nlength = 0.2\nheight = 0.1\n[particles]\nspacing = 0.01\n[fluid]\ndepth = 0.05\n"
+        "[tank]\nlength = 0.2\nheight = 0.1\n[particles]\nspacing = 0.01\njitter = 0.0\n[fluid]\ndepth = 0.05\n"
         "[motion]\nkind = 'roll'\namplitude = 10.0\nperiod = 1.0\nphase = 90.0\ncenter = [0.1, 0.05]\n"
     )
     solver = make_solver(case)

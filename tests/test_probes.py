@@ -17,7 +17,7 @@ L0 = 0.003
 
 @pytest.fixture
 def still():
-    case = parse_case("[motion]\nkind = 'none'\n")
+    case = parse_case("[motion]\nkind = 'none'\n[particles]\njitter = 0.0\n")  # the exact lattice
     solver = make_solver(case)
     particles = solver.particles  # fluid starts with p = rho g (h - y)
     return case, particles, solver

@@ -312,16 +312,35 @@ def jittered_case(jitter: float, seed: int) -> object:
 
 
 def test_jitter_zero_leaves_the_lattice_bit_for_bit() -> None:
-    default = initial_particles(parse_case(SMALL_TANK))
+    paper = initial_particles(parse_case(SMALL_TANK, ["method.preset='zhang-wan-2012'"]))  # its start: jitter 0
     explicit = initial_particles(parse_case(SMALL_TANK, ["particles.jitter=0.0", "particles.seed=0"]))
-    assert np.array_equal(default.position, explicit.position)
-    case = parse_case(SMALL_TANK)
-    fluid = default.kind == FLUID
-    assert np.array_equal(default.position[fluid], fluid_lattice(case).astype(np.float64) * case.particles.spacing)
+    assert np.array_equal(paper.position, explicit.position)
+    case = parse_case(SMALL_TANK, ["particles.jitter=0.0"])
+    fluid = explicit.kind == FLUID
+    assert np.array_equal(explicit.position[fluid], fluid_lattice(case).astype(np.float64) * case.particles.spacing)
+    # The default preset starts from the lattice moved by up to 0.01 l0 (case.START_JITTER).
+    default = initial_particles(parse_case(SMALL_TANK))
+    offset = np.abs(default.position[fluid] - explicit.position[fluid]) / case.particles.spacing
+    assert 0.005 < offset.max() <= 0.01 + 1e-12
+
+
+def test_the_start_jitter_is_written_in_the_resolved_case_and_a_file_without_it_ran_from_the_lattice() -> None:
+    from mps_cli.case import case_to_toml, parse_stored_case
+
+    for preset, start in (("consistent", 0.01), ("zhang-wan-2012", 0.0), ("koshizuka-oka-1996", 0.0)):
+        case = parse_case(SMALL_TANK, [f"method.preset='{preset}'"])
+        assert case.particles.jitter == start
+        text = case_to_toml(case)
+        assert f"jitter = {start!r}" in text
+        assert parse_stored_case(text).particles.jitter == start  # a new file reads back the same
+    # A run file written before the preset's jitter was the default names none: it ran from the lattice.
+    old = "\n".join(line for line in case_to_toml(parse_case(SMALL_TANK)).splitlines() if not line.startswith("jitter"))
+    assert parse_stored_case(old).particles.jitter == 0.0
+    assert parse_stored_case(old, ["time.end=0.5"]).time.end == 0.5
 
 
 def test_jitter_is_seeded_bounded_and_moves_only_the_fluid() -> None:
-    base = initial_particles(parse_case(SMALL_TANK))
+    base = initial_particles(parse_case(SMALL_TANK, ["particles.jitter=0.0"]))
     case = jittered_case(0.2, 3)
     one, again = initial_particles(case), initial_particles(jittered_case(0.2, 3))
     other = initial_particles(jittered_case(0.2, 4))
@@ -352,12 +371,12 @@ def test_jitter_is_seeded_bounded_and_moves_only_the_fluid() -> None:
         ("particles.jitter=-0.1", "particles.jitter = -0.1 must be at least 0.0"),
         ("particles.seed=-1", "particles.seed = -1 must be at least 0"),
         ("particles.seed=1.5", "particles.seed = 1.5 must be an integer"),
-        ("particles.seed=4", "particles.seed = 4 has no effect with particles.jitter = 0"),
+        ("particles.jitter=0.0 particles.seed=4", "particles.seed = 4 has no effect with particles.jitter = 0"),
     ],
 )
 def test_bad_jitter_and_seed_are_refused(override: str, words: str) -> None:
     with pytest.raises(CaseError, match=words.replace(".", r"\.")):
-        parse_case(SMALL_TANK, [override])
+        parse_case(SMALL_TANK, override.split())
 
 
 def test_a_seed_sweep_is_an_ensemble_of_different_lattices(tmp_path: Path) -> None:

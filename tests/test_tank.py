@@ -73,7 +73,9 @@ def test_the_polygon_path_reproduces_the_lattice_rectangle():
 
 
 def test_a_rectangle_need_not_be_a_whole_number_of_spacings():
-    case = parse_case("[tank]\nlength = 0.205\nheight = 0.1\n[particles]\nspacing = 0.01\n[fluid]\ndepth = 0.05\n")
+    case = parse_case(
+        "[tank]\nlength = 0.205\nheight = 0.1\n[particles]\nspacing = 0.01\njitter = 0.0\n[fluid]\ndepth = 0.05\n"
+    )
     assert not case.on_lattice
     particles = initial_particles(case)
     fluid = particles.position[particles.kind == FLUID]

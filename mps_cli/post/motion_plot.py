@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from mps_cli import motion
-from mps_cli.case import CaseError, parse_case
+from mps_cli.case import CaseError, parse_stored_case
 from mps_cli.post import PostError
 from mps_cli.store import open_run
 
@@ -41,7 +41,7 @@ def plot_motion(run_path: str | Path, output: str | Path, *, dpi: int = 150) -> 
     if times.size == 0:
         raise PostError(f"{run_path} holds no frame, so no motion to draw.")
     try:
-        case = parse_case(case_text, source=str(run_path))
+        case = parse_stored_case(case_text, source=str(run_path))
     except CaseError as error:
         case, note = None, f"motion from the frames only: {error}"
     else:
