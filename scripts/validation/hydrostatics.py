@@ -37,11 +37,11 @@ def hydro_run(preset: str, l0: float, end: float, extra: tuple[str, ...] = (), s
 def probes_of_exact_field(case_text: str) -> dict[str, float]:
     """What each pressure probe reads when fluid and wall particles of the initial lattice carry the
     exact p = rho g (h - y): the probe's own averaging error, apart from the solver's."""
-    from mps_cli.case import parse_case
+    from mps_cli.case import parse_stored_case
     from mps_cli.probes import ProbeRecorder
     from mps_cli.run import make_solver
 
-    case = parse_case(case_text)
+    case = parse_stored_case(case_text)
     solver = make_solver(case)
     particles = solver.particles
     exact = case.fluid.density * case.fluid.gravity * (case.still_depth - particles.body_position[:, 1])

@@ -72,22 +72,25 @@ def natural_run(
     return make_run(scene, "natural_sloshing.toml", preset, l0, end, extra=extra + more, suffix=suffix)
 
 
-# The shallow tank's period at 3 mm, what it depends on (default preset): the shifting coefficient,
-# a start from a jittered lattice instead of a perfect one, and a tilt twice as large (slope 0.02,
-# a/h = 0.1), at 3 and 6 mm: (suffix, l0, extra overrides).
+# The shallow tank's period at 3 mm, what it depends on (default preset): the start (the exactly
+# regular lattice, jitter 0, and lattices jittered by 0.1 and 0.2 l0 against the preset's 0.01), the
+# shifting coefficient and the density-error weight from the exact lattice, and a tilt twice as large
+# (slope 0.02, a/h = 0.1) at 3 and 6 mm: (suffix, l0, extra overrides).
+EXACT = "particles.jitter=0.0"
 SHALLOW_SENSITIVITY: tuple[tuple[str, float, tuple[str, ...]], ...] = (
-    ("_shift0", 0.003, ("method.shifting=0.0",)),
-    ("_shift1", 0.003, ("method.shifting=1.0",)),
-    ("_shift10", 0.003, ("method.shifting=10.0",)),
-    ("_shift40", 0.003, ("method.shifting=40.0",)),
-    ("_jitter0.01", 0.003, ("particles.jitter=0.01",)),
+    ("_jitter0", 0.003, (EXACT,)),
+    ("_jitter0_shift0", 0.003, (EXACT, "method.shifting=0.0")),
+    ("_jitter0_shift1", 0.003, (EXACT, "method.shifting=1.0")),
+    ("_jitter0_shift10", 0.003, (EXACT, "method.shifting=10.0")),
+    ("_jitter0_shift40", 0.003, (EXACT, "method.shifting=40.0")),
+    ("_jitter0_gamma0.001", 0.003, (EXACT, "method.gamma=0.001")),
+    ("_jitter0_gamma0.05", 0.003, (EXACT, "method.gamma=0.05")),
     ("_jitter0.1", 0.003, ("particles.jitter=0.1",)),
     ("_jitter0.2", 0.003, ("particles.jitter=0.2",)),
     ("_jitter0.1_shift0", 0.003, ("particles.jitter=0.1", "method.shifting=0.0")),
-    ("_gamma0.001", 0.003, ("method.gamma=0.001",)),
-    ("_gamma0.05", 0.003, ("method.gamma=0.05",)),
     ("_slope0.02", 0.003, ("fluid.surface_slope=0.02",)),
-    ("_slope0.02", 0.006, ("fluid.surface_slope=0.02",)),
+    ("_jitter0_slope0.02", 0.003, (EXACT, "fluid.surface_slope=0.02")),
+    ("_jitter0_slope0.02", 0.006, (EXACT, "fluid.surface_slope=0.02")),
 )
 
 
@@ -240,13 +243,13 @@ class NaturalPeriod(Study):
         return list(self._runs(plan).values()) + list(self._sensitivity(plan).values())
 
     def _lattice_figure(self, ctx: Context, time: float = 4.0) -> str:
-        """The particles under the surface at mid-tank, 3 mm, slope 0.01, at `time`: the default, no
-        shifting, and the default from a jittered lattice."""
+        """The particles under the surface at mid-tank, 3 mm, slope 0.01, at `time`: from the exact
+        lattice with and without shifting, and the default (a start jittered by 0.01 l0)."""
         sensitivity = self._sensitivity(ctx.plan)
         picked = {
-            "default": self._runs(ctx.plan).get((0.1, 0.003, PRESETS[0])),
-            "method.shifting = 0": sensitivity.get(("_shift0", 0.003)),
-            "particles.jitter = 0.1": sensitivity.get(("_jitter0.1", 0.003)),
+            "particles.jitter = 0 (exact lattice)": sensitivity.get(("_jitter0", 0.003)),
+            "particles.jitter = 0, method.shifting = 0": sensitivity.get(("_jitter0_shift0", 0.003)),
+            "default (particles.jitter = 0.01)": self._runs(ctx.plan).get((0.1, 0.003, PRESETS[0])),
         }
         fig, axes = figure(7.5, 4.2, nrows=3, sharex=True)
         for ax, (label, run) in zip(axes, picked.items(), strict=True):
@@ -382,10 +385,14 @@ class NaturalPeriod(Study):
 def _sensitivity_text(rows: list[list[str]], spread: float, lattice_png: str) -> list[str]:
     return [
         "### The shallow tank at 3 mm: what its period depends on\n",
-        "The shallow tank at 3 mm from the 1/100 tilt misses the 2 % target. The same scene with one thing "
-        "changed at a time (default preset): the shifting coefficient `method.shifting` (20 in the preset), "
-        "a start from a jittered lattice (`particles.jitter`: each particle moved up to that many l0), and a "
-        "tilt twice as large (slope 0.02, a first-mode amplitude of 4.9 mm, a/h = 0.08). The second-order "
+        "From the exactly regular lattice the shallow tank at 3 mm from the 1/100 tilt gave a period 4.6 % "
+        "short of linear theory, "
+        "which is why the default preset starts from a lattice jittered by 0.01 l0 (`particles.jitter`: each "
+        "particle moved by up to that many l0 in x and y, seeded). The same scene with one thing changed at a "
+        "time (default preset otherwise): the start (`particles.jitter` 0, the exact lattice, and 0.1, 0.2), "
+        "from the exact lattice the shifting coefficient `method.shifting` (20 in the preset) and the "
+        "density-error weight `method.gamma`, and a tilt twice as large (slope 0.02, a first-mode amplitude "
+        "of 4.9 mm, a/h = 0.08). The second-order "
         "reference is Tadjbakhsh & Keller's (1960) amplitude correction of the standing wave's frequency, "
         "(a k)^2 (9 T^-4 - 12 T^-2 - 3 - 2 T^2) / 64 with T = tanh(k h): -0.2 % on the period at slope 0.01, "
         "-0.9 % at 0.02 (the expansion is rough here, as the Ursell number a / (h (k h)^2) is near 1).\n",
@@ -409,8 +416,12 @@ def _sensitivity_text(rows: list[list[str]], spread: float, lattice_png: str) ->
         "perfect lattice, any shifting at all moves the period by several per cent, and not in proportion to "
         "its coefficient. From a lattice perturbed at all, the same scene is within 1.5 % with or without "
         "shifting (either measure): a jitter of 0.01 l0 (30 micrometres) is enough. The defect belongs to the"
-        " exactly regular start, which shifting then keeps in order; `particles.jitter = 0.01` avoids it (the"
-        " default stays 0, so that every other result of this report keeps its start). The 1/100 tilt raises "
+        " exactly regular start, which shifting then keeps in order, and the default start avoids it (the "
+        "paper's presets keep the paper's exact lattice, so their runs in this report are the same). The "
+        "price of the jittered start is damping: the fitted decay is 0.062 /s against 0.008 /s from the exact "
+        "lattice, 0.056 /s from a jitter of 0.1 without shifting, so not the shifting's (in the deep tank at "
+        "3 mm: 0.026 /s against 0.015 /s before, table above); where it comes from is not measured here. "
+        "The 1/100 tilt raises "
         "the surface by one spacing at the walls, so the start is a staircase of three particle levels, and "
         "from a perfect lattice the floor pressures move in steps as whole rows of particles do. Neither the "
         "shifting of the surface rows nor that of the particles next to the walls is the cause on its own "
