@@ -25,6 +25,7 @@ the surface (`assemble_csr`, `closure`).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,7 @@ import scipy.linalg
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numba import prange
+from threadpoolctl import threadpool_limits
 
 from mps_cli.jit import compiled
 from mps_cli.operators import weight
@@ -227,12 +229,23 @@ def build_matrix(
     return sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
 
 
+def single_blas_thread() -> None:
+    """One BLAS thread for the process, in every BLAS library loaded (numpy and scipy each bring an
+    OpenBLAS of their own). The solver's only BLAS work is small: the coarsest level's factorisation
+    (300 x 300, at every hierarchy setup) and its product in the V-cycle. A threaded BLAS loses there:
+    its threads wait for the cores that the Numba threads and other processes hold, and on the busy
+    2-core development machine the factorisation took 290-550 ms with two BLAS threads against
+    5-10 ms with one, at every setup (every 50 steps: up to 11 ms per step)."""
+    threadpool_limits(limits=1, user_api="blas")
+
+
 @dataclass(frozen=True)
 class SolveStats:
     iterations: int
     residual: float  # final ||b - A p|| / ||b||
     converged: bool
     rebuilt: bool  # a new AMG hierarchy was set up for this solve
+    setup_seconds: float = 0.0  # wall time of that setup (part of the solve's)
 
 
 class PressureSolver:
@@ -245,6 +258,7 @@ class PressureSolver:
     """
 
     def __init__(self, tolerance: float, max_iterations: int, reuse: int = 1):
+        single_blas_thread()  # process-wide, after scipy.linalg has loaded its BLAS
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.reuse = reuse
@@ -294,19 +308,25 @@ class PressureSolver:
         b_norm = float(np.linalg.norm(b))
         if b_norm == 0.0:
             return np.zeros_like(b), SolveStats(0, 0.0, True, False)
-        rebuilt = False
+        rebuilt, setup_seconds = False, 0.0
         if self.setup_due or self._shape != matrix.shape:
-            self._fresh_hierarchy(matrix)
+            setup_seconds += self._timed_setup(matrix)
             self._age, self._shape, rebuilt = 0, matrix.shape, True
         x, iterations, residual = self._cg(matrix, b, x0, b_norm)
         if residual > self.tolerance and not rebuilt:
-            self._fresh_hierarchy(matrix)
+            setup_seconds += self._timed_setup(matrix)
             self._age, rebuilt = 0, True
             x, more, residual = self._cg(matrix, b, x, b_norm)
             iterations += more
         self._age += 1
         converged = bool(residual <= self.tolerance and np.all(np.isfinite(x)))
-        return x, SolveStats(iterations, residual, converged, rebuilt)
+        return x, SolveStats(iterations, residual, converged, rebuilt, setup_seconds)
+
+    def _timed_setup(self, matrix: sp.csr_matrix) -> float:
+        """`_fresh_hierarchy`; returns its wall time (s)."""
+        start = time.perf_counter()
+        self._fresh_hierarchy(matrix)
+        return time.perf_counter() - start
 
 
 class PyamgCG(PressureSolver):

@@ -57,7 +57,8 @@ from mps_cli.ppe import (
 if TYPE_CHECKING:
     from mps_cli.geometry import LatticeConstants
 
-PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_solve", "correction")
+# ppe_setup: the AMG hierarchy, set up every solver.hierarchy_reuse steps (its mean is its cost per step)
+PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_setup", "ppe_solve", "correction")
 
 NEIGHBOR_SKIN = 0.5  # l0 beyond the largest kernel radius, for the explicit move within a step
 VISCOUS_LIMIT = 0.125  # dt <= 0.125 l0^2 / nu, the explicit viscous step's stability bound
@@ -625,11 +626,19 @@ class Solver:
         near = nl
         if s.kernel_radius < 0.95 * nl.radius:
             near = neighbors_within(nl, pos, s.kernel_radius)
+        # The number-density sums (density, surface vector, divergence, pressure gradient) reach
+        # r_e = re_pnd only. Where the Laplacian reaches further (the paper's 4 l0 against 2.1 l0)
+        # they get the pairs within re_pnd at r*: the very pairs they would not skip, in the same
+        # order, so the same arithmetic on a quarter of the visits. (The collision guard keeps the
+        # longer list: it works after the correction has moved the particles.)
+        density_pairs = near
+        if s.re_pnd < 0.95 * near.radius:
+            density_pairs = neighbors_within(near, pos, s.re_pnd)
         lap("explicit")
 
         # Number density, surface flags and velocity divergence at r* (eq. 6, 14-17).
         n_star, f, div_star, count = density_surface_divergence(
-            pos, div_velocity, near.offsets, near.indices, m, s.kernel, s.re_pnd, c.n0
+            pos, div_velocity, density_pairs.offsets, density_pairs.indices, m, s.kernel, s.re_pnd, c.n0
         )
         surface = classify_surface(
             n_star, f, count, m, s.surface_test, c.n0, s.alpha, s.beta, s.beta_low, self.case.method.min_neighbors
@@ -660,6 +669,8 @@ class Solver:
         if stats.rebuilt:
             self._setup_matrix = matrix
         lap("ppe_solve")
+        seconds["ppe_setup"] = stats.setup_seconds
+        seconds["ppe_solve"] -= stats.setup_seconds
         if not stats.converged:
             raise SimulationError(
                 f"the pressure equation did not converge at t = {self.time + dt:.5f} s "
@@ -675,11 +686,14 @@ class Solver:
         # Pressure correction of fluid particles (eq. 12-13).
         if s.gradient in (GRADIENTS["corrected"], GRADIENTS["corrected-sum"]):
             grad = corrected_gradient(
-                pos, p.pressure, near.offsets, near.indices, nf, s.kernel, s.re_pnd, s.correction_floor,
+                pos, p.pressure, density_pairs.offsets, density_pairs.indices, nf, s.kernel, s.re_pnd,
+                s.correction_floor,
                 dry, self._ghost_gradient, s.gradient == GRADIENTS["corrected-sum"],
             )  # fmt: skip
         else:
-            grad = gradient(pos, p.pressure, near.offsets, near.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient)
+            grad = gradient(
+                pos, p.pressure, density_pairs.offsets, density_pairs.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient
+            )
         dv = -dt / rho * grad
         if s.collision_distance > 0.0:
             vel[:nf] += dv

@@ -300,6 +300,19 @@ def test_pressure_solvers_meet_their_tolerance(engine):
     assert stats.iterations < 30
 
 
+def test_a_pressure_solver_leaves_every_blas_library_one_thread():
+    """The coarsest level's factorisation runs in BLAS at every hierarchy setup: with a thread per
+    core it took 290-550 ms instead of 5-10 ms on a busy 2-core machine (ppe.single_blas_thread)."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from mps_cli.ppe import SOLVERS
+
+    with threadpool_limits(limits=2, user_api="blas"):  # as a fresh process on two cores has it
+        SOLVERS["numba"](1e-8, 100)
+        blas = [info for info in threadpool_info() if info["user_api"] == "blas"]
+        assert blas and all(info["num_threads"] == 1 for info in blas)
+
+
 @pytest.mark.parametrize(("count", "radius", "max_coarse"), [(300, 4.0, 300), (1200, 2.1, 20)])
 def test_multilevel_preconditioner_is_symmetric(count, radius, max_coarse):
     from mps_cli.ppe import SOLVERS
