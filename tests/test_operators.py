@@ -11,6 +11,7 @@ from mps_cli.operators import (
     KERNELS,
     classify_surface,
     collision_guard,
+    corrected_gradient,
     density_surface_divergence,
     gradient,
     laplacian_scalar,
@@ -184,6 +185,40 @@ def test_gradient_matches_reference(kernel, form):
         coeff = p[None, :] - p_min[:, None]
     ref = 2 / n0 * ((coeff * w / r**2)[:, :, None] * d).sum(axis=1)
     assert grad == pytest.approx(ref[:rows], rel=1e-10, abs=1e-9)
+
+
+@pytest.mark.parametrize("kernel", KERNEL_NAMES)
+def test_the_number_density_sums_on_the_pairs_within_re_are_those_on_the_longer_list_bit_for_bit(kernel):
+    """The solver gives the sums at re_pnd the pairs within re_pnd when its list reaches the
+    Laplacian's 4 l0: the same pairs in the same order, so the same floating-point results."""
+    from mps_cli.neighbors import neighbors_within
+
+    pos = scattered()
+    rng = np.random.default_rng(11)
+    u, p = rng.normal(size=pos.shape), rng.uniform(0, 500, len(pos))
+    re, n0, rows = 2.1 * L0, 4.9, len(pos)
+    longer = find_neighbors(pos, rows, 4.0 * L0)
+    within = neighbors_within(longer, pos, re)
+    assert within.indices.size < 0.5 * longer.indices.size
+    for a, b in zip(
+        density_surface_divergence(pos, u, longer.offsets, longer.indices, rows, KERNELS[kernel], re, n0),
+        density_surface_divergence(pos, u, within.offsets, within.indices, rows, KERNELS[kernel], re, n0),
+        strict=True,
+    ):
+        assert np.array_equal(a, b)
+    for form in (0, 1):
+        assert np.array_equal(
+            gradient(pos, p, longer.offsets, longer.indices, rows, KERNELS[kernel], re, n0, form),
+            gradient(pos, p, within.offsets, within.indices, rows, KERNELS[kernel], re, n0, form),
+        )
+    ghost, ghost_gradient = rng.uniform(size=rows) < 0.1, rng.normal(size=pos.shape)
+    for sum_form in (False, True):
+        assert np.array_equal(
+            corrected_gradient(pos, p, longer.offsets, longer.indices, rows, KERNELS[kernel], re, 0.2, ghost,
+                               ghost_gradient, sum_form),
+            corrected_gradient(pos, p, within.offsets, within.indices, rows, KERNELS[kernel], re, 0.2, ghost,
+                               ghost_gradient, sum_form),
+        )  # fmt: skip
 
 
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
