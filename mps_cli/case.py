@@ -552,10 +552,7 @@ def parse_case(
 ) -> Case:
     """Parse TOML text into a validated case (see `load_case`); relative file names in it are taken
     from `base` (the case file's folder), else from the current folder."""
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise CaseError(f"{source}: TOML syntax error: {error}.") from None
+    raw = _parse_toml(text, source)
     for override in overrides:
         apply_override(raw, override)
     return case_from_dict(raw, base)
@@ -565,13 +562,18 @@ def parse_stored_case(text: str, overrides: list[str] | tuple[str, ...] = (), so
     """The case stored in a run file (see `parse_case`). A file written before `particles.jitter`
     defaulted to the preset's start does not name its jitter, and it ran from the exact lattice:
     for it the jitter is 0, not the default of today's preset."""
+    raw = _parse_toml(text, source)
+    raw.setdefault("particles", {}).setdefault("jitter", 0.0)
+    for override in overrides:
+        apply_override(raw, override)
+    return case_from_dict(raw)
+
+
+def _parse_toml(text: str, source: str) -> dict[str, Any]:
     try:
-        raw = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise CaseError(f"{source}: TOML syntax error: {error}.") from None
-    if "jitter" not in raw.get("particles", {}):
-        overrides = ("particles.jitter=0.0", *overrides)
-    return parse_case(text, overrides, source)
 
 
 def apply_override(raw: dict[str, Any], override: str) -> None:
