@@ -400,8 +400,8 @@ class MultilevelCG(PressureSolver):
 
     def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
         x, iterations, residual = multilevel_pcg(
-            *_unsigned_csr(matrix), self._coarse, self._transfer, self._coarse_inverse, *self._scratch(),
-            b, x0.astype(np.float64), self.tolerance, self.max_iterations,
+            *_unsigned_csr(matrix), smoother_blocks(matrix.shape[0]), self._coarse, self._transfer,
+            self._coarse_inverse, *self._scratch(), b, x0.astype(np.float64), self.tolerance, self.max_iterations,
         )  # fmt: skip
         return x, int(iterations), float(residual) / b_norm
 
@@ -410,8 +410,8 @@ class MultilevelCG(PressureSolver):
         z = np.empty(r.shape[0])
         indptr, columns, values = _unsigned_csr(matrix)
         _precondition(
-            indptr, columns, values, _diagonal_positions(indptr, columns), self._coarse, self._transfer,
-            self._coarse_inverse, r, z, np.empty(r.shape[0]), *self._scratch(),
+            indptr, columns, values, _diagonal_positions(indptr, columns), smoother_blocks(r.shape[0]), self._coarse,
+            self._transfer, self._coarse_inverse, r, z, np.empty(r.shape[0]), np.empty(r.shape[0]), *self._scratch(),
         )  # fmt: skip
         return z
 
@@ -509,23 +509,180 @@ def _upper_residual(indptr, columns, values, diagonal_at, z, out):
         out[i] = total
 
 
+SMOOTHER_BLOCK_ROWS = 2048
+"""Rows per block of the finest level's hybrid Gauss-Seidel smoother, at least (see
+`smoother_blocks`). Each block is swept by one thread; between blocks the sweep is a Jacobi step."""
+
+
+def smoother_blocks(rows: int) -> np.ndarray:
+    """Boundaries of the smoother's row blocks: rows // SMOOTHER_BLOCK_ROWS blocks (at least one) of
+    equal size, block k = [blocks[k], blocks[k + 1]).
+
+    The count depends on the size of the system only, never on the thread count, so a run gives the
+    same numbers on one thread or many. A block is a run of consecutive rows, and the fluid rows are
+    numbered along a space-filling curve (`Solver._reorder`), so a block is a compact patch of
+    liquid and most of each row's couplings stay inside its own block.
+    """
+    count = max(1, rows // SMOOTHER_BLOCK_ROWS)
+    return (np.arange(count + 1, dtype=np.int64) * rows // count).astype(np.uint64)
+
+
+@compiled(parallel=True)
+def _forward_sweep_from_zero(indptr, columns, values, diagonal_at, blocks, b, x):
+    """x = (D + L_B)^-1 b: one forward Gauss-Seidel sweep from x = 0 within each block of rows, the
+    blocks at once (hybrid Gauss-Seidel: a Jacobi step between blocks). L_B is the part of the lower
+    triangle inside a row's own block; x starts at 0, so nothing else contributes, and the sweep
+    reads no row that another block is writing."""
+    for block in prange(blocks.shape[0] - 1):
+        lo = blocks[block]
+        for i in range(lo, blocks[block + 1]):
+            d = diagonal_at[i]
+            total = b[i]
+            for k in range(indptr[i], d):
+                c = columns[k]
+                if c >= lo:
+                    total -= values[k] * x[c]
+            x[i] = total / values[d]
+
+
+@compiled(parallel=True, reorder_sums=True)
+def _hybrid_residual(indptr, columns, values, diagonal_at, blocks, z, out):
+    """out = r - A z after `_forward_sweep_from_zero` ((D + L_B) z = r): -(U + L_off) z, the upper
+    triangle and the lower entries of other blocks (columns below the row's block). With one block
+    this is -U z, half a product."""
+    for block in prange(blocks.shape[0] - 1):
+        lo = blocks[block]
+        for i in range(lo, blocks[block + 1]):
+            total = 0.0
+            if lo > 0:
+                for k in range(indptr[i], diagonal_at[i]):
+                    c = columns[k]
+                    if c < lo:
+                        total -= values[k] * z[c]
+            for k in range(diagonal_at[i] + OFFSET_ONE, indptr[i + 1]):
+                total -= values[k] * z[columns[k]]
+            out[i] = total
+
+
+@compiled(parallel=True)
+def _backward_sweep(indptr, columns, values, diagonal_at, blocks, b, x, old):
+    """x <- x + (D + U_B)^-1 (b - A x): one backward Gauss-Seidel sweep within each block, the blocks
+    at once; `old` is x before the sweep. A row reads the new values of the rows above it in its own
+    block and the old values of everything else (the lower entries are not swept yet in its block,
+    and another block's rows may be mid-sweep). (D + U_B) is the transpose of the forward sweep's
+    (D + L_B), so the V-cycle stays symmetric."""
+    for block in prange(blocks.shape[0] - 1):
+        lo = blocks[block]
+        hi = blocks[block + 1]
+        for step in range(hi - lo):
+            i = hi - OFFSET_ONE - step
+            d = diagonal_at[i]
+            total = b[i]
+            for k in range(indptr[i], d):
+                total -= values[k] * old[columns[k]]
+            for k in range(d + OFFSET_ONE, indptr[i + 1]):
+                c = columns[k]
+                if c < hi:
+                    total -= values[k] * x[c]
+                else:
+                    total -= values[k] * old[c]
+            x[i] = total / values[d]
+
+
+@compiled(parallel=True, reorder_sums=True)
+def _parallel_spmv(indptr, columns, values, x, out):
+    """out = A x, rows in parallel (each row's sum is the same whatever the thread count)."""
+    for i in prange(indptr.shape[0] - 1):
+        total = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            total += values[k] * x[columns[k]]
+        out[i] = total
+
+
+@compiled(parallel=True, reorder_sums=True)
+def _prolong_and_keep(indptr, columns, values, coarse, z, old):
+    """z += P coarse, rows in parallel, and old = z: the state the backward sweep starts from."""
+    for i in prange(indptr.shape[0] - 1):
+        total = z[i]
+        for k in range(indptr[i], indptr[i + 1]):
+            total += values[k] * coarse[columns[k]]
+        z[i] = total
+        old[i] = total
+
+
+@compiled(parallel=True, reorder_sums=True)
+def _product_and_dot(indptr, columns, values, blocks, d, q, partial):
+    """q = A d and, per block, the block's part of d . q (summed in block order by the caller, so the
+    sum does not depend on the thread count)."""
+    for block in prange(blocks.shape[0] - 1):
+        total_dq = 0.0
+        for i in range(blocks[block], blocks[block + 1]):
+            total = 0.0
+            for k in range(indptr[i], indptr[i + 1]):
+                total += values[k] * d[columns[k]]
+            q[i] = total
+            total_dq += d[i] * total
+        partial[block] = total_dq
+
+
+@compiled(parallel=True, reorder_sums=True)
+def _advance(blocks, alpha, d, q, x, r, partial):
+    """x += alpha d, r -= alpha q, and per block the block's part of r . r."""
+    for block in prange(blocks.shape[0] - 1):
+        total = 0.0
+        for i in range(blocks[block], blocks[block + 1]):
+            x[i] += alpha * d[i]
+            r[i] -= alpha * q[i]
+            total += r[i] * r[i]
+        partial[block] = total
+
+
+@compiled(parallel=True, reorder_sums=True)
+def _block_dot(blocks, a, b, partial):
+    """Per block, the block's part of a . b."""
+    for block in prange(blocks.shape[0] - 1):
+        total = 0.0
+        for i in range(blocks[block], blocks[block + 1]):
+            total += a[i] * b[i]
+        partial[block] = total
+
+
+@compiled(parallel=True)
+def _new_direction(blocks, ratio, z, d):
+    """d = z + ratio d."""
+    for block in prange(blocks.shape[0] - 1):
+        for i in range(blocks[block], blocks[block + 1]):
+            d[i] = z[i] + ratio * d[i]
+
+
+@compiled()
+def _in_order(partial):
+    """The sum of the blocks' parts, in block order."""
+    total = 0.0
+    for value in partial:
+        total += value
+    return total
+
+
 @compiled(reorder_sums=True)
-def _precondition(indptr, columns, values, diagonal_at, coarse, transfer, coarse_inverse, r, z, work, xs, bs, ws):
-    """z = M r, the V-cycle of `MultilevelCG`. Level 0 is the current matrix; coarse level c >= 1
-    keeps its unknowns in xs, right-hand side in bs and residual in ws at [vec[c-1], vec[c]); the
-    middle levels' matrices are in the `coarse` stack, the prolongators and restrictions in
-    `transfer` (see `_stack`); `work` holds level 0's residual."""
+def _precondition(indptr, columns, values, diagonal_at, blocks, coarse, transfer, coarse_inverse, r, z, work, old,
+                  xs, bs, ws):  # fmt: skip
+    """z = M r, the V-cycle of `MultilevelCG`. Level 0 is the current matrix, smoothed by hybrid
+    Gauss-Seidel in `blocks` (see `smoother_blocks`; with one block, plain Gauss-Seidel); coarse
+    level c >= 1 keeps its unknowns in xs, right-hand side in bs and residual in ws at
+    [vec[c-1], vec[c]); the middle levels' matrices are in the `coarse` stack, the prolongators and
+    restrictions in `transfer` (see `_stack`); `work` holds level 0's residual, `old` its state
+    before the backward sweep."""
     a_rows, a_ptr, a_col, a_val, a_diag = coarse
     p_rows, p_ptr, p_col, p_val, r_rows, r_ptr, r_col, r_val, vec = transfer
     levels = vec.shape[0]  # level 0 and levels - 1 coarse ones
-    z[:] = 0.0
-    _gauss_seidel(indptr, columns, values, diagonal_at, r, z, True)
-    _upper_residual(indptr, columns, values, diagonal_at, z, work)
+    _forward_sweep_from_zero(indptr, columns, values, diagonal_at, blocks, r, z)
+    _hybrid_residual(indptr, columns, values, diagonal_at, blocks, z, work)
     for c in range(1, levels):  # down
         lo, hi = vec[c - 1], vec[c]
         restriction = r_ptr[r_rows[c - 1] : r_rows[c]]
         if c == 1:
-            _spmv(restriction, r_col, r_val, work, bs[lo:hi])
+            _parallel_spmv(restriction, r_col, r_val, work, bs[lo:hi])
         else:
             _spmv(restriction, r_col, r_val, ws[vec[c - 2] : lo], bs[lo:hi])
         if c == levels - 1:
@@ -540,22 +697,26 @@ def _precondition(indptr, columns, values, diagonal_at, coarse, transfer, coarse
         _spmv(p_ptr[p_rows[c] : p_rows[c + 1]], p_col, p_val, xs[hi : vec[c + 1]], xs[lo:hi], True)
         ptr = a_ptr[a_rows[c - 1] : a_rows[c]]
         _gauss_seidel(ptr, a_col, a_val, a_diag[lo:hi], bs[lo:hi], xs[lo:hi], False)
-    _spmv(p_ptr[p_rows[0] : p_rows[1]], p_col, p_val, xs[0 : vec[1]], z, True)
-    _gauss_seidel(indptr, columns, values, diagonal_at, r, z, False)
+    _prolong_and_keep(p_ptr[p_rows[0] : p_rows[1]], p_col, p_val, xs[0 : vec[1]], z, old)
+    _backward_sweep(indptr, columns, values, diagonal_at, blocks, r, z, old)
 
 
 @compiled(reorder_sums=True)
-def multilevel_pcg(indptr, columns, values, coarse, transfer, coarse_inverse, xs, bs, ws, b, x0, tol, maxiter):
-    """Preconditioned CG from x0 until ||b - A x|| <= tol ||b||; returns x, iterations, ||b - A x||."""
+def multilevel_pcg(indptr, columns, values, blocks, coarse, transfer, coarse_inverse, xs, bs, ws, b, x0, tol, maxiter):
+    """Preconditioned CG from x0 until ||b - A x|| <= tol ||b||; returns x, iterations, ||b - A x||.
+    The vector work runs per block of `blocks` in parallel; every dot product is summed per block
+    and then in block order, so the iterates do not depend on the thread count."""
     n = b.shape[0]
     x = x0.copy()
     r = np.empty(n)
     z = np.empty(n)
     q = np.empty(n)
     work = np.empty(n)
+    old = np.empty(n)
     direction = np.empty(n)
+    partial = np.empty(blocks.shape[0] - 1)
     diagonal_at = _diagonal_positions(indptr, columns)
-    _spmv(indptr, columns, values, x, q)
+    _parallel_spmv(indptr, columns, values, x, q)
     b_norm2 = 0.0
     residual2 = 0.0
     for i in range(n):
@@ -565,37 +726,27 @@ def multilevel_pcg(indptr, columns, values, coarse, transfer, coarse_inverse, xs
     target2 = tol * tol * b_norm2
     iterations = 0
     if residual2 > target2:
-        _precondition(indptr, columns, values, diagonal_at, coarse, transfer, coarse_inverse, r, z, work, xs, bs, ws)
-        rz = 0.0
-        for i in range(n):
-            direction[i] = z[i]
-            rz += r[i] * z[i]
+        _precondition(indptr, columns, values, diagonal_at, blocks, coarse, transfer, coarse_inverse, r, z, work, old,
+                      xs, bs, ws)  # fmt: skip
+        direction[:] = z
+        _block_dot(blocks, r, z, partial)
+        rz = _in_order(partial)
         while iterations < maxiter:
-            _spmv(indptr, columns, values, direction, q)
-            dq = 0.0
-            for i in range(n):
-                dq += direction[i] * q[i]
-            alpha = rz / dq
-            residual2 = 0.0
-            for i in range(n):
-                x[i] += alpha * direction[i]
-                r[i] -= alpha * q[i]
-                residual2 += r[i] * r[i]
+            _product_and_dot(indptr, columns, values, blocks, direction, q, partial)
+            alpha = rz / _in_order(partial)
+            _advance(blocks, alpha, direction, q, x, r, partial)
+            residual2 = _in_order(partial)
             iterations += 1
             if residual2 <= target2 or not math.isfinite(residual2):
                 break
-            _precondition(
-                indptr, columns, values, diagonal_at, coarse, transfer, coarse_inverse, r, z, work, xs, bs, ws
-            )
-            rz_next = 0.0
-            for i in range(n):
-                rz_next += r[i] * z[i]
-            ratio = rz_next / rz
-            for i in range(n):
-                direction[i] = z[i] + ratio * direction[i]
+            _precondition(indptr, columns, values, diagonal_at, blocks, coarse, transfer, coarse_inverse, r, z, work,
+                          old, xs, bs, ws)  # fmt: skip
+            _block_dot(blocks, r, z, partial)
+            rz_next = _in_order(partial)
+            _new_direction(blocks, rz_next / rz, z, direction)
             rz = rz_next
     # The recursive residual drifts from the true one in long runs: report the true one.
-    _spmv(indptr, columns, values, x, q)
+    _parallel_spmv(indptr, columns, values, x, q)
     true2 = 0.0
     for i in range(n):
         true2 += (b[i] - q[i]) ** 2

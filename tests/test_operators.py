@@ -335,6 +335,38 @@ def test_pressure_solvers_meet_their_tolerance(engine):
     assert stats.iterations < 30
 
 
+def test_hybrid_smoother_solves_in_blocks_and_repeats_on_any_thread_count(monkeypatch):
+    """The finest level smoothed in 11 blocks of rows: the solve still meets its tolerance against a
+    direct solve, and one thread and two give the same iterates bit for bit (the blocks, and the
+    order of every dot product's sum, depend on the system's size only)."""
+    import numba
+    import scipy.sparse.linalg as spla
+
+    from mps_cli import ppe
+
+    monkeypatch.setattr(ppe, "SMOOTHER_BLOCK_ROWS", 100)
+    pos = scattered(1200)
+    m = 1160
+    dirichlet = pos[:m, 1] > pos[:, 1].max() - 1.5 * L0
+    nl = find_neighbors(pos, m, 2.1 * L0)
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, 2.1 * L0, 0.0, 24.5)
+    b = np.where(dirichlet, 0.0, np.random.default_rng(5).uniform(0.5, 1.5, m))
+    exact = spla.spsolve(matrix.tocsc(), b)
+    assert len(ppe.smoother_blocks(m)) - 1 == 11
+    answers = []
+    threads = numba.get_num_threads()
+    try:
+        for count in sorted({1, min(2, numba.config.NUMBA_NUM_THREADS)}):
+            numba.set_num_threads(count)
+            x, stats = ppe.SOLVERS["numba"](1e-10, 200).solve(matrix, b, np.zeros(m))
+            assert stats.converged and stats.residual <= 1e-10
+            assert x == pytest.approx(exact, rel=1e-7, abs=1e-9 * np.abs(exact).max())
+            answers.append((x, stats.iterations))
+    finally:
+        numba.set_num_threads(threads)
+    assert all(np.array_equal(x, answers[0][0]) and its == answers[0][1] for x, its in answers)
+
+
 def test_a_pressure_solver_leaves_every_blas_library_one_thread():
     """The coarsest level's factorisation runs in BLAS at every hierarchy setup: with a thread per
     core it took 290-550 ms instead of 5-10 ms on a busy 2-core machine (ppe.single_blas_thread)."""
@@ -348,10 +380,17 @@ def test_a_pressure_solver_leaves_every_blas_library_one_thread():
         assert blas and all(info["num_threads"] == 1 for info in blas)
 
 
-@pytest.mark.parametrize(("count", "radius", "max_coarse"), [(300, 4.0, 300), (1200, 2.1, 20)])
-def test_multilevel_preconditioner_is_symmetric(count, radius, max_coarse):
+@pytest.mark.parametrize(
+    ("count", "radius", "max_coarse", "block_rows"),
+    [(300, 4.0, 300, 2048), (1200, 2.1, 20, 2048), (1200, 2.1, 300, 250)],
+)
+def test_multilevel_preconditioner_is_symmetric(count, radius, max_coarse, block_rows, monkeypatch):
+    """M = M^T > 0, as CG needs: with plain Gauss-Seidel (one block), and with the hybrid smoother
+    in four blocks of about 290 rows, whose backward sweep is the transpose of its forward one."""
+    from mps_cli import ppe
     from mps_cli.ppe import SOLVERS
 
+    monkeypatch.setattr(ppe, "SMOOTHER_BLOCK_ROWS", block_rows)
     pos = scattered(count)
     m = count - 40
     dirichlet = pos[:m, 1] > pos[:, 1].max() - 1.5 * L0
@@ -361,6 +400,7 @@ def test_multilevel_preconditioner_is_symmetric(count, radius, max_coarse):
     solver.max_coarse = max_coarse
     solver._setup(matrix)
     assert len(solver.levels) == (2 if max_coarse == 300 else 3)  # two levels; and with a middle one
+    assert len(ppe.smoother_blocks(m)) - 1 == (4 if block_rows == 250 else 1)
     columns = []
     for k in range(m):
         e = np.zeros(m)
