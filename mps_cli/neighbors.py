@@ -9,6 +9,7 @@ particle, dummies included, can appear as a neighbour.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numba
@@ -159,6 +160,28 @@ def neighbors_within(nl: NeighborList, position: np.ndarray, radius: float) -> N
     counts = np.zeros(nl.rows, OFFSET)
     _keep_within(position, nl.offsets, nl.indices, radius, kept, counts)
     return _neighbor_list(kept, nl.offsets, counts, radius)
+
+
+@compiled()
+def separation_change(position, origin):
+    """A bound on how far any pair's separation vector has moved since the particles were at
+    `origin`: with d = position - origin, |d_i - d_j| <= sqrt(range(d_x)^2 + range(d_y)^2), the
+    ranges of the displacements' components over all particles. A motion that moves every particle
+    alike, as a swaying tank moves its walls, changes no separation and costs nothing here."""
+    low_x = np.inf
+    high_x = -np.inf
+    low_y = np.inf
+    high_y = -np.inf
+    for i in range(position.shape[0]):
+        dx = position[i, 0] - origin[i, 0]
+        dy = position[i, 1] - origin[i, 1]
+        low_x = min(low_x, dx)
+        high_x = max(high_x, dx)
+        low_y = min(low_y, dy)
+        high_y = max(high_y, dy)
+    if position.shape[0] == 0:
+        return 0.0
+    return math.sqrt((high_x - low_x) ** 2 + (high_y - low_y) ** 2)
 
 
 def find_neighbors(

@@ -367,7 +367,9 @@ class MultilevelCG(PressureSolver):
     matrix. A case of a few thousand particles has two levels; more levels keep the coarsest
     solve small at 100 k particles, where a two-level dense coarse inverse grows with the square of
     the particle count. The whole iteration is one Numba call that allocates nothing per
-    iteration.
+    iteration. On the finest level the sweeps are hybrid Gauss-Seidel in row blocks that threads
+    sweep at once (`smoother_blocks`); the coarser levels, a sixteenth of its rows and less (case 1
+    at 1 mm: 37 740, 2246 and 116 unknowns), are swept in plain Gauss-Seidel on one thread.
     """
 
     max_coarse = 300  # unknowns of the coarsest level, solved densely (BLAS, 0.01 ms at 300)

@@ -5,7 +5,7 @@
 written stays, and the file's status says how the run ended.
 
 Every frame also leaves the exact state the loop needs to go on in the file's /restart group
-(`restart_arrays`): the solver's (`Solver.state`), the probes' time windows, and when the next frame
+(`restart_arrays`): the solver's (`Solver.checkpoint`), the probes' time windows, and when the next frame
 and probe sample are due. A resumed run starts a new solver of the stored case, restores that state
 and repeats, step for step and bit for bit, what the uninterrupted run would have done.
 """
@@ -189,7 +189,7 @@ def restart_arrays(
     solver: Solver, recorder: ProbeRecorder, next_frame: float, wall_seconds: float
 ) -> dict[str, np.ndarray]:
     """The exact state the loop goes on from, as the arrays of `restart_layout`."""
-    s = solver.state()
+    s = solver.checkpoint()
     matrix = s.setup_matrix
     windows = recorder.windows()
     rows = [np.asarray(w, dtype=np.float64).reshape(-1, 2) for w in windows.values()]

@@ -31,7 +31,7 @@ from numba import prange
 from mps_cli import motion
 from mps_cli.case import Case
 from mps_cli.jit import compiled
-from mps_cli.neighbors import ROW_CAPACITY, NeighborList, find_neighbors, neighbors_within
+from mps_cli.neighbors import ROW_CAPACITY, NeighborList, find_neighbors, neighbors_within, separation_change
 from mps_cli.operators import (
     GRADIENTS,
     KERNELS,
@@ -60,7 +60,7 @@ if TYPE_CHECKING:
 # ppe_setup: the AMG hierarchy, set up every solver.hierarchy_reuse steps (its mean is its cost per step)
 PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_setup", "ppe_solve", "correction")
 
-NEIGHBOR_SKIN = 0.5  # l0 beyond the largest kernel radius, for the explicit move within a step
+NEIGHBOR_SKIN = 0.5  # l0 beyond the largest kernel radius: the list is kept while no pair moved this much
 VISCOUS_LIMIT = 0.125  # dt <= 0.125 l0^2 / nu, the explicit viscous step's stability bound
 STEP_COLLAPSE = 1e-3  # an adaptive step below this share of the gravity-limited one stops the run
 BLOWUP_MINIMUM = 5  # particles: fewer leaving or outrunning at once is never a blow-up
@@ -270,13 +270,14 @@ class StepStats:
     volume_ratio: float  # mean n*/n0 of the interior (non-surface) fluid particles
     hierarchy_rebuilt: bool
     n_escaped: int = 0  # fluid particles that have left the computation so far
+    neighbor_builds: int = 1  # neighbour lists built in the step (0: the last one was still valid)
     seconds: dict[str, float] = field(default_factory=dict)  # wall time per phase
 
 
 @dataclass(frozen=True)
 class SolverState:
     """Everything one step hands to the next, exactly (float64, rows in the solver's order): with it
-    a new solver of the same case continues as if it had never stopped (`Solver.state`, `restore`)."""
+    a new solver of the same case continues as if it had never stopped (`Solver.checkpoint`, `restore`)."""
 
     position: np.ndarray  # (N, 2) m
     velocity: np.ndarray  # (N, 2) m/s
@@ -395,6 +396,13 @@ class Solver:
             solver_settings.tolerance, solver_settings.max_iterations, solver_settings.hierarchy_reuse
         )
         self.neighbors: NeighborList | None = None
+        self._list_origin = np.empty((0, 2))  # positions the neighbour list was built at
+        self._list_escaped = 0  # fluid particles that had left the computation then
+        self._list_builds = 0  # lists built in the current step
+        # A list reaching past every kernel radius is kept over steps while the skin covers the
+        # motion since it was built; without a skin (the paper's 4 l0 Laplacian is the list's own
+        # radius) it is built at the start of every step, as the paper does.
+        self._skin = self.scalars.neighbor_radius - self.scalars.kernel_radius
         self._bounds = self._domain()
         self.wall_guard = case.method.wall_guard * case.particles.spacing
         self._guard_table = None if case.on_lattice else guard_table(case)
@@ -432,8 +440,11 @@ class Solver:
         self.tank = state
         return state
 
-    def state(self) -> SolverState:
-        """A copy of everything the next step depends on (see `SolverState`)."""
+    def checkpoint(self) -> SolverState:
+        """A copy of everything the next step depends on (see `SolverState`), from which a new solver
+        goes on as this one does (`restore`). The neighbour list is not in it: a restored solver
+        builds its list at its first step, so this one drops its list here and does the same."""
+        self.neighbors = None
         p = self.particles
         return SolverState(
             position=p.position.copy(),
@@ -498,6 +509,7 @@ class Solver:
         order = spatial_order(self.particles.position[:nf], REORDER_CELL * self.case.particles.spacing)
         self.particles.permute_fluid(order)  # (the ghost gradient is only ever set on wall rows)
         self._reordered_at = self.steps
+        self.neighbors = None  # its rows are the old numbering
 
     def _dummy_pressure(self) -> None:
         """Pressure of dummy particles as the gradient sees it (method.dummy_pressure)."""
@@ -575,6 +587,30 @@ class Solver:
 
     # ---- the step ----
 
+    def _neighbors_now(self, escaped: int, start_of_step: bool) -> NeighborList:
+        """The neighbour list for the particles where they are now (Verlet 1967).
+
+        A list of radius r_e + skin, built where the particles were, holds every pair now closer
+        than r_e as long as no pair's separation has changed by the skin (`separation_change`), so
+        it is kept until then and built anew here after, and whenever a particle has left the
+        computation since. Without a skin the list is built at the start of each step only.
+        """
+        nl = self.neighbors
+        if nl is not None and escaped == self._list_escaped:
+            if self._skin <= 0.0:
+                if not start_of_step:
+                    return nl
+            elif separation_change(self.particles.position, self._list_origin) < self._skin:
+                return nl
+        p = self.particles
+        capacity = nl.next_capacity() if nl is not None else ROW_CAPACITY
+        nl = find_neighbors(p.position, self.n_active, self.scalars.neighbor_radius, p.active, capacity)
+        self.neighbors = nl
+        self._list_origin = p.position.copy()
+        self._list_escaped = escaped
+        self._list_builds += 1
+        return nl
+
     def step(self, until: float | None = None) -> StepStats:
         p, s, c = self.particles, self.scalars, self.constants
         nf, m = self.n_fluid, self.n_active
@@ -595,9 +631,8 @@ class Solver:
             seconds[phase] = now - clock
             clock = now
 
-        capacity = self.neighbors.next_capacity() if self.neighbors is not None else ROW_CAPACITY
-        nl = find_neighbors(pos, m, s.neighbor_radius, active, capacity)
-        self.neighbors = nl
+        self._list_builds = 0
+        nl = self._neighbors_now(len(escaped), start_of_step=True)
         lap("neighbors")
 
         # Explicit viscosity and gravity on fluid particles (eq. 9-10).
@@ -623,6 +658,7 @@ class Solver:
             div_velocity = vel
         # At r* every sum up to the velocity correction uses the pairs within the kernel radius: a
         # third of the list is skin, which would only be tested and skipped by each of them.
+        nl = self._neighbors_now(len(escaped), start_of_step=False)
         near = nl
         if s.kernel_radius < 0.95 * nl.radius:
             near = neighbors_within(nl, pos, s.kernel_radius)
@@ -705,6 +741,7 @@ class Solver:
         vel[:nf] += dv
         pos[:nf] += dt * dv
         if s.shifting > 0.0:
+            nl = self._neighbors_now(len(escaped), start_of_step=False)
             pos[:nf] += shifting_displacement(
                 pos, vel, p.surface, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, c.n0, s.shifting, dt,
                 self.case.particles.spacing, s.shift_cap, s.shift_limit, s.beta_low, s.shift_band,
@@ -738,6 +775,7 @@ class Solver:
             n_surface=int(np.count_nonzero(surface[:nf] & active[:nf])),
             volume_ratio=volume,
             hierarchy_rebuilt=stats.rebuilt,
+            neighbor_builds=self._list_builds,
             n_escaped=int(np.count_nonzero(~np.isnan(p.escape_time[:nf]))),
             seconds=seconds,
         )

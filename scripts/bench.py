@@ -74,6 +74,7 @@ def main() -> None:
     iterations: list[int] = []
     steps_dt: list[float] = []
     rebuilds = 0
+    lists = 0
     with tempfile.TemporaryDirectory() as folder:
         writer = RunWriter(
             Path(folder) / "bench.h5",
@@ -108,6 +109,7 @@ def main() -> None:
             iterations.append(stats.cg_iterations)
             steps_dt.append(stats.dt)
             rebuilds += int(stats.hierarchy_rebuilt)
+            lists += stats.neighbor_builds
         writer.finish("completed")
 
     median_s = float(np.median(samples["total"]))
@@ -139,6 +141,7 @@ def main() -> None:
         print(f"{name:16s} {np.median(values):10.3f} {values.mean():10.3f} {100 * share:6.1f}%")
     print(f"CG iterations per step: mean {np.mean(iterations):.2f}, median {np.median(iterations):.0f}")
     print(f"AMG hierarchies built: {rebuilds} in {args.steps} steps")
+    print(f"neighbour lists built: {lists} in {args.steps} steps")
     print(f"simulated seconds per wall hour at the median: {3600 / totals['wall_s_per_simulated_s']:.1f}")
     print(
         f"throughput: {totals['fluid_particle_steps_per_s'] / 1e6:.3f} M fluid particle-steps/s, "

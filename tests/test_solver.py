@@ -110,3 +110,43 @@ def test_reordered_rows_keep_each_particle_identity_in_the_output():
     # Still water: every particle is still where it started, so the output rows are in place.
     assert np.abs(written - start).max() < 0.1 * L0
     assert np.array_equal(p.in_identity_order(p.kind), np.sort(p.kind))
+
+
+@pytest.mark.parametrize(("preset", "dt"), [("consistent", 1e-3), ("zhang-wan-2012", 2e-4)])
+def test_a_kept_neighbour_list_holds_every_pair_within_the_kernel_radius(preset, dt):
+    """Wherever a step asks for the neighbour list (at r^n, at r* and before shifting), the list,
+    built where the particles were some steps before, holds every pair now closer than the largest
+    kernel radius. The default method keeps its list over several steps of this sloshing tank and
+    builds it again as the liquid moves; the paper's method, whose list has no skin beyond its 4 l0
+    Laplacian, builds it at every step."""
+    from mps_cli.neighbors import find_neighbors
+
+    case = parse_case(
+        f"[tank]\nlength = 0.2\nheight = 0.12\n[fluid]\ndepth = 0.06\n[particles]\nspacing = 0.005\n"
+        f"[motion]\nkind = 'sway'\namplitude = 0.02\nperiod = 0.45\n[time]\nend = 1.0\ndt = {dt}\n"
+        f"[method]\npreset = '{preset}'\n"
+    )
+    solver = make_solver(case)
+    m, count = solver.n_active, solver.particles.count
+    kept = solver._neighbors_now
+    checks = []
+
+    def checked(escaped, start_of_step):
+        nl = kept(escaped, start_of_step)
+        pos, active = solver.particles.position, solver.particles.active
+        if solver._skin > 0.0:  # (without a skin the paper's list is exact at r^n only)
+            fresh = find_neighbors(pos, m, solver.scalars.kernel_radius, active)
+            rows = np.repeat(np.arange(m), np.diff(fresh.offsets.astype(np.int64)))
+            listed = np.repeat(np.arange(m), np.diff(nl.offsets.astype(np.int64))) * count + nl.indices
+            assert np.isin(rows * count + fresh.indices, listed).all()
+        checks.append(start_of_step)
+        return nl
+
+    solver._neighbors_now = checked
+    builds = sum(solver.step().neighbor_builds for _ in range(300))
+    shifts = case.method.shifting > 0.0  # (the paper's method does not shift: no third request)
+    assert checks.count(True) == 300 and len(checks) == (900 if shifts else 600)
+    if preset == "consistent":
+        assert 300 / 40 < builds < 300 / 2  # kept for a few steps at a time, then built again
+    else:
+        assert builds == 300
