@@ -395,6 +395,7 @@ class MultilevelCG(PressureSolver):
         self._transfer = (*_stack(prolongators), *_stack(restrictions), vec)
         self._coarse_inverse = coarse_inverse(levels[-1].A.toarray())
         self.levels = sizes
+        self._blocks = smoother_blocks(sizes[0])  # the finest level's, for every solve until the next setup
 
     def _scratch(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         total = int(self._transfer[-1][-1])
@@ -402,7 +403,7 @@ class MultilevelCG(PressureSolver):
 
     def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
         x, iterations, residual = multilevel_pcg(
-            *_unsigned_csr(matrix), smoother_blocks(matrix.shape[0]), self._coarse, self._transfer,
+            *_unsigned_csr(matrix), self._blocks, self._coarse, self._transfer,
             self._coarse_inverse, *self._scratch(), b, x0.astype(np.float64), self.tolerance, self.max_iterations,
         )  # fmt: skip
         return x, int(iterations), float(residual) / b_norm
@@ -412,7 +413,7 @@ class MultilevelCG(PressureSolver):
         z = np.empty(r.shape[0])
         indptr, columns, values = _unsigned_csr(matrix)
         _precondition(
-            indptr, columns, values, _diagonal_positions(indptr, columns), smoother_blocks(r.shape[0]), self._coarse,
+            indptr, columns, values, _diagonal_positions(indptr, columns), self._blocks, self._coarse,
             self._transfer, self._coarse_inverse, r, z, np.empty(r.shape[0]), np.empty(r.shape[0]), *self._scratch(),
         )  # fmt: skip
         return z
