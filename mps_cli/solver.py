@@ -53,6 +53,15 @@ from mps_cli.ppe import (
     neumann_ghost_term,
     source_vector,
 )
+from mps_cli.updates import (
+    add_velocity_change,
+    advance_explicit,
+    dummy_pressures,
+    interior_volume,
+    largest_force,
+    place_rigid,
+    survey_fluid,
+)
 
 if TYPE_CHECKING:
     from mps_cli.geometry import LatticeConstants
@@ -238,23 +247,6 @@ def guard_table(case: Case) -> np.ndarray:
     return np.array(rows, dtype=np.float64).reshape(-1, 9)
 
 
-@compiled()
-def fluid_speeds(position, velocity, active):
-    """|u| of each active particle (0 for the others), and the index of the first active particle
-    with a non-finite position or velocity (-1: none)."""
-    n = position.shape[0]
-    speed = np.zeros(n)
-    bad = -1
-    for i in range(n):
-        if not active[i]:
-            continue
-        total = position[i, 0] + position[i, 1] + velocity[i, 0] + velocity[i, 1]
-        if not math.isfinite(total) and bad < 0:
-            bad = i
-        speed[i] = math.sqrt(velocity[i, 0] ** 2 + velocity[i, 1] ** 2)
-    return speed, bad
-
-
 class SimulationError(RuntimeError):
     """The simulation cannot go on (NaN, a blow-up, the PPE did not converge, the step collapsed)."""
 
@@ -433,10 +425,11 @@ class Solver:
     def _place_tank(self, t: float) -> motion.TankState:
         """Put wall and dummy particles at the tank pose of time t, with the tank's velocity."""
         state = motion.tank_state(self.case, t)
-        p = self.particles
-        body = p.body_position[self.n_fluid :]
-        p.position[self.n_fluid :] = motion.to_inertial(body, state)
-        p.velocity[self.n_fluid :] = motion.rigid_velocity(p.position[self.n_fluid :], state)
+        p, nf = self.particles, self.n_fluid
+        place_rigid(
+            p.body_position[nf:], p.position[nf:], p.velocity[nf:], state.x, state.y, math.cos(state.angle),
+            math.sin(state.angle), state.vx, state.vy, state.omega,
+        )  # fmt: skip
         self.tank = state
         return state
 
@@ -518,20 +511,14 @@ class Solver:
         if choice == "zero" or len(self.dummies) == 0:
             p.pressure[self.dummies] = 0.0
             return
-        wall_p = p.pressure[self.dummy_wall]
-        if choice == "neumann":
-            # The wall's pressure extended by G . (r_d - r_wall); behind a dry wall there is nothing
-            # to extend (the gradient treats those dummies as ghosts, this value is for output).
-            offset = p.position[self.dummies] - p.position[self.dummy_wall]
-            extra = (self._ghost_gradient[self.dummies] * offset).sum(axis=1)
-            p.pressure[self.dummies] = np.where(p.surface[self.dummy_wall], 0.0, wall_p + extra)
-            return
-        if choice == "hydrostatic":
-            # Extend the wall's pressure by rho g times the depth of the dummy below it, where wet.
-            drop = p.position[self.dummy_wall, 1] - p.position[self.dummies, 1]
-            extra = self.case.fluid.density * self.case.fluid.gravity * drop
-            wall_p = np.where(wall_p > 0.0, np.maximum(wall_p + extra, 0.0), 0.0)
-        p.pressure[self.dummies] = wall_p
+        # "neumann": the wall's pressure extended by G . (r_d - r_wall); behind a dry wall there is
+        # nothing to extend (the gradient treats those dummies as ghosts, this value is for output).
+        # "hydrostatic": extended by rho g times the depth of the dummy below the wall, where wet.
+        mode = {"wall": 0, "hydrostatic": 1, "neumann": 2}[choice]
+        rho_g = self.case.fluid.density * self.case.fluid.gravity
+        dummy_pressures(
+            p.pressure, p.position, self._ghost_gradient, p.surface, self.n_active, self.dummy_wall, mode, rho_g
+        )
 
     def next_dt(self, until: float | None = None) -> float:
         """The step to take now: the case's fixed step, or the adaptive one, shortened so that the
@@ -640,10 +627,7 @@ class Solver:
             pos, vel, nl.offsets, nl.indices, nf, s.kernel, s.re_laplacian, c.n0_laplacian, c.lam,
             self.case.fluid.viscosity, s.numerical_viscosity, self.gravity[0], self.gravity[1],
         )  # fmt: skip
-        vel[:nf] += dt * acceleration
-        vel[escaped] = 0.0
-        pos[:nf] += dt * vel[:nf]
-        pos[escaped] = frozen
+        advance_explicit(pos, vel, acceleration, active, dt)
         if s.neumann:
             # Walls and dummies as the projection sees them: predicted like the fluid, u_w^n + g dt.
             # G = rho (u_pred - u_w^{n+1}) / dt = rho (g - a_wall) is then the normal pressure gradient
@@ -730,16 +714,13 @@ class Solver:
             grad = gradient(
                 pos, p.pressure, density_pairs.offsets, density_pairs.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient
             )
-        dv = -dt / rho * grad
+        add_velocity_change(pos, vel, -dt / rho * grad, active, dt)
         if s.collision_distance > 0.0:
-            vel[:nf] += dv
-            pos[:nf] += dt * dv
             # A pair beyond r_e at r* cannot close to the collision distance in one correction.
             dv = collision_guard(
                 pos, vel, p.kind, near.offsets, near.indices, nf, s.collision_distance, s.collision_restitution, FLUID
             )
-        vel[:nf] += dv
-        pos[:nf] += dt * dv
+            add_velocity_change(pos, vel, dv, active, dt)
         if s.shifting > 0.0:
             nl = self._neighbors_now(len(escaped), start_of_step=False)
             pos[:nf] += shifting_displacement(
@@ -760,12 +741,9 @@ class Solver:
         # The force condition sees the forces (gravity, viscosity, pressure), not the velocity
         # jumps of the collision and wall guards: those are position fixes, and a few splash
         # particles bouncing off a wall held case 1's step at a third of the force limit.
-        force = acceleration - grad / rho
-        magnitude = np.sqrt((force[active[:nf]] ** 2).sum(axis=1))
-        self._max_acceleration = max(float(magnitude.max(initial=0.0)), self.case.fluid.gravity)
+        self._max_acceleration = max(largest_force(acceleration, grad, rho, active), self.case.fluid.gravity)
         courant = self._check_state(dt)
-        interior = ~surface[:nf] & active[:nf]
-        volume = float(n_star[:nf][interior].mean() / c.n0) if interior.any() else math.nan
+        volume, _ = interior_volume(n_star[:nf], surface, active, c.n0)
         return StepStats(
             time=self.time,
             dt=dt,
@@ -839,17 +817,18 @@ class Solver:
         p, nf, l0 = self.particles, self.n_fluid, self.case.particles.spacing
         pos, vel = p.position[:nf], p.velocity[:nf]
         active = p.active[:nf]
-        speed, bad = fluid_speeds(pos, vel, active)
+        x0, x1, y0, y1 = self._bounds
+        state = self.tank
+        limit = self.case.solver.courant_limit
+        bad, leaving, courant, fast, fastest = survey_fluid(
+            pos, vel, active, state.x, state.y, math.cos(state.angle), math.sin(state.angle), x0, x1, y0, y1, dt, l0,
+            limit,
+        )  # fmt: skip
         if bad >= 0:
             raise SimulationError(
                 f"fluid particle {bad} got a NaN position or velocity at t = {self.time:.5f} s; "
                 "try a smaller time step (time.courant or time.dt)"
             )
-        x0, x1, y0, y1 = self._bounds
-        state = self.tank
-        leaving = outside_box(
-            pos, active, state.x, state.y, math.cos(state.angle), math.sin(state.angle), x0, x1, y0, y1, np.inf
-        )
         count = int(np.count_nonzero(leaving))
         if count > self._blowup:
             i = int(np.flatnonzero(leaving)[0])
@@ -864,14 +843,11 @@ class Solver:
             vel[leaving] = 0.0
             p.pressure[:nf][leaving] = 0.0
             p.surface[:nf][leaving] = False
-            speed[leaving] = 0.0
-        courant = speed * dt / l0
-        fast = courant > self.case.solver.courant_limit
-        if np.count_nonzero(fast) > self._blowup:
-            i = int(np.argmax(speed))
+        if fast > self._blowup:
+            speed = math.hypot(*vel[fastest])
             raise SimulationError(
-                f"{int(np.count_nonzero(fast))} fluid particles moved more than solver.courant_limit = "
-                f"{self.case.solver.courant_limit} spacings in the step to t = {self.time:.5f} s (fastest: particle "
-                f"{i}, {speed[i]:.3g} m/s): a blow-up; try a smaller time step"
+                f"{fast} fluid particles moved more than solver.courant_limit = {limit} spacings in the step "
+                f"to t = {self.time:.5f} s (fastest: particle {fastest}, {speed:.3g} m/s): a blow-up; try a "
+                "smaller time step"
             )
-        return float(courant.max(initial=0.0))
+        return float(courant)
