@@ -41,6 +41,19 @@ from mps_cli.operators import weight
 
 DIM = 2
 SETUP_SEED = 2012  # pyamg's spectral-radius estimate starts from a random vector: see `_fresh_hierarchy`
+# Strength of connection of the aggregation: j is a strong neighbour of i when |a_ij| >= theta
+# sqrt(a_ii a_jj). With pyamg's default theta = 0 every neighbour is strong, so an aggregate takes
+# in the kernel's outer rings, whose weights are a few hundredths of the diagonal, and the coarse
+# levels come out too coarse (case 1: 4580 -> 248 unknowns; with the paper's 4 l0 Laplacian
+# 4580 -> 74). On a square lattice theta = 0.04 keeps the two inner rings (l0 and sqrt(2) l0) and
+# drops the rest for both kernel radii (eq. 4 kernel; re = 2.1 l0: a neighbour at 2 l0 weighs
+# 0.9 % of the diagonal, one at sqrt(2) l0 7.8 %; re = 4 l0: 3.0 % and 5.0 %). On eleven saved
+# systems of eight scenes (case 1 with either method, early and at t = 4 s, a baffled and a
+# chamfered tank, free sloshing, still water, dam breaks of 3.7 k and 47 k unknowns, an open-tank
+# splash) it took 10-45 % fewer CG iterations, the more the larger the system (case 1 11 -> 10,
+# with the paper's method 11 -> 6, the 47 k dam break 17 -> 9); theta = 0.15 cuts into the nearest
+# ring on a strained lattice and fails (76 iterations at 47 k).
+STRENGTH = ("symmetric", {"theta": 0.04})
 
 
 @compiled(parallel=True)
@@ -333,7 +346,9 @@ class PyamgCG(PressureSolver):
     """scipy's CG with pyamg's own V-cycle as preconditioner (the reference implementation)."""
 
     def _setup(self, matrix: sp.csr_matrix) -> None:
-        hierarchy = pyamg.smoothed_aggregation_solver(matrix.sorted_indices(), symmetry="symmetric", max_coarse=200)
+        hierarchy = pyamg.smoothed_aggregation_solver(
+            matrix.sorted_indices(), symmetry="symmetric", strength=STRENGTH, max_coarse=200
+        )
         self._preconditioner = hierarchy.aspreconditioner(cycle="V")
 
     def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
@@ -378,7 +393,7 @@ class MultilevelCG(PressureSolver):
         # A matrix already below max_coarse still gets one coarse level, so the V-cycle has one.
         coarsest = max(1, min(self.max_coarse, matrix.shape[0] // 2))
         hierarchy = pyamg.smoothed_aggregation_solver(
-            matrix.sorted_indices(), symmetry="symmetric", max_levels=12, max_coarse=coarsest
+            matrix.sorted_indices(), symmetry="symmetric", strength=STRENGTH, max_levels=12, max_coarse=coarsest
         )
         levels = hierarchy.levels
         sizes = [level.A.shape[0] for level in levels]

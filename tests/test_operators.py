@@ -436,3 +436,27 @@ def test_shifting_band_keeps_the_row_under_the_surface_from_rising_into_it():
     assert np.abs(banded[below, 1]).max() < 1e-12  # the band keeps only the along-surface part
     deep = position[:, 1] < 4 * l0
     assert banded[deep] == pytest.approx(plain[deep])  # the interior is untouched
+
+
+@pytest.mark.parametrize("re", [2.1, 4.0])
+def test_aggregation_drops_the_kernels_outer_rings(monkeypatch, re):
+    """With every neighbour a strong connection (pyamg's theta = 0) the aggregates take in the
+    kernel's outermost rings and the coarse levels come out too coarse: on a jittered 80 x 40
+    lattice under a free surface, ppe.STRENGTH needs fewer CG iterations to 1e-8 (10 against 13
+    at re = 2.1 l0, 8 against 13 at re = 4 l0)."""
+    from mps_cli import ppe
+
+    rng = np.random.default_rng(3)
+    xs, ys = np.meshgrid(np.arange(80) * L0, np.arange(40) * L0)
+    pos = np.stack([xs.ravel(), ys.ravel()], axis=1) + rng.normal(scale=0.05 * L0, size=(3200, 2))
+    dirichlet = pos[:, 1] > 38.5 * L0
+    nl = find_neighbors(pos, 3200, re * L0)
+    matrix = build_matrix(pos, nl.offsets, nl.indices, 3200, dirichlet, 0, re * L0, 0.0, 24.5)
+    b = np.where(dirichlet, 0.0, rng.uniform(0.5, 1.5, 3200))
+    iterations = {}
+    for name, strength in (("all strong", ("symmetric", {"theta": 0.0})), ("kept", ppe.STRENGTH)):
+        monkeypatch.setattr(ppe, "STRENGTH", strength)
+        _, stats = ppe.SOLVERS["numba"](1e-8, 200).solve(matrix, b, np.zeros(3200))
+        assert stats.converged
+        iterations[name] = stats.iterations
+    assert iterations["kept"] < iterations["all strong"]
