@@ -336,7 +336,7 @@ def test_pressure_solvers_meet_their_tolerance(engine):
 
 
 def test_hybrid_smoother_solves_in_blocks_and_repeats_on_any_thread_count(monkeypatch):
-    """The finest level smoothed in 11 blocks of rows: the solve still meets its tolerance against a
+    """The finest level smoothed in 8 blocks of rows: the solve still meets its tolerance against a
     direct solve, and one thread and two give the same iterates bit for bit (the blocks, and the
     order of every dot product's sum, depend on the system's size only)."""
     import numba
@@ -352,7 +352,7 @@ def test_hybrid_smoother_solves_in_blocks_and_repeats_on_any_thread_count(monkey
     matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, 2.1 * L0, 0.0, 24.5)
     b = np.where(dirichlet, 0.0, np.random.default_rng(5).uniform(0.5, 1.5, m))
     exact = spla.spsolve(matrix.tocsc(), b)
-    assert len(ppe.smoother_blocks(m)) - 1 == 11
+    assert len(ppe.smoother_blocks(m)) - 1 == 8  # 11 blocks' worth of rows: the power of two below
     answers = []
     threads = numba.get_num_threads()
     try:
