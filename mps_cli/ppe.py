@@ -50,9 +50,9 @@ SETUP_SEED = 2012  # pyamg's spectral-radius estimate starts from a random vecto
 # 0.9 % of the diagonal, one at sqrt(2) l0 7.8 %; re = 4 l0: 3.0 % and 5.0 %). On eleven saved
 # systems of eight scenes (case 1 with either method, early and at t = 4 s, a baffled and a
 # chamfered tank, free sloshing, still water, dam breaks of 3.7 k and 47 k unknowns, an open-tank
-# splash) it took 10-45 % fewer CG iterations, the more the larger the system (case 1 11 -> 10,
-# with the paper's method 11 -> 6, the 47 k dam break 17 -> 9); theta = 0.15 cuts into the nearest
-# ring on a strained lattice and fails (76 iterations at 47 k).
+# splash) it took 17-50 % fewer CG iterations, the more the larger the system or the wider the
+# kernel (case 1 11 -> 9, with the paper's method 11 -> 6, the 47 k dam break 17 -> 9); theta =
+# 0.15 cuts into the nearest ring on a strained lattice and fails (76 iterations at 47 k).
 STRENGTH = ("symmetric", {"theta": 0.04})
 
 
@@ -383,8 +383,8 @@ class MultilevelCG(PressureSolver):
     solve small at 100 k particles, where a two-level dense coarse inverse grows with the square of
     the particle count. The whole iteration is one Numba call that allocates nothing per
     iteration. On the finest level the sweeps are hybrid Gauss-Seidel in row blocks that threads
-    sweep at once (`smoother_blocks`); the coarser levels, a sixteenth of its rows and less (case 1
-    at 1 mm: 37 740, 2246 and 116 unknowns), are swept in plain Gauss-Seidel on one thread.
+    sweep at once (`smoother_blocks`); the coarser levels, a tenth of its rows and less (case 1 at
+    1 mm: 37 740, 3999, 468 and 67 unknowns), are swept in plain Gauss-Seidel on one thread.
     """
 
     max_coarse = 300  # unknowns of the coarsest level, solved densely (BLAS, 0.01 ms at 300)
