@@ -68,9 +68,12 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
     as a linear field (below).
 
     One pass over the pairs writes each row into the room its neighbour list gives it (the
-    neighbour count plus the diagonal), with the columns below the diagonal before it and those
-    above after it; a copy then closes the gaps. Rows are not sorted further (a sort per row cost
-    more than the rest of the assembly with r_e = 4 l0); the AMG setup sorts a copy.
+    neighbour count plus the diagonal): the columns below the diagonal from the room's start, those
+    above it from the room's end, chosen without a branch (whether a neighbour's index is below i
+    cannot be predicted); the diagonal follows the lower part, and a copy then closes the gap
+    before the upper part. Rows are not sorted further (a sort per row cost more than the rest of
+    the assembly with r_e = 4 l0; the partition of each row this replaces cost a quarter of it);
+    the AMG setup sorts a copy.
     """
     room = np.empty(m + 1, np.int64)
     for i in range(m + 1):
@@ -78,6 +81,7 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
     wide_columns = np.empty(room[m], np.int32)
     wide_values = np.empty(room[m])
     counts = np.zeros(m + 1, np.int64)
+    lower_count = np.zeros(m, np.int64)  # entries left of the diagonal, per row
     re2 = re * re
     for i in prange(m):
         start = room[i]
@@ -89,7 +93,8 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             counts[i + 1] = 1
             continue
         diagonal = 0.0
-        fill = start + 1  # the diagonal goes first; the partition below puts it in its place
+        fill = start  # lower columns from the row's start, upper ones from its end, branch-free
+        back = room[i + 1] - 1
         mx = 0.0  # first moment of every neighbour present, ghosts included
         my = 0.0
         wet_x = 0.0  # ... and of the wet ones only
@@ -112,9 +117,12 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
                 continue  # a ghost: its term is on the right-hand side, or (no ghosts) left out
             diagonal += w
             if not dirichlet[j]:
-                wide_columns[fill] = j
-                wide_values[fill] = -w
-                fill += 1
+                lower = j < i
+                at = fill if lower else back
+                wide_columns[at] = j
+                wide_values[at] = -w
+                fill += lower
+                back -= not lower
             elif not dry[j] and r2 < nearest_surface:
                 nearest_surface = r2
         wet = math.sqrt(wet_x * wet_x + wet_y * wet_y)
@@ -129,29 +137,22 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             along = -(wet_x * mx + wet_y * my) / wet
             if along < 0.0:
                 diagonal -= along / math.sqrt(nearest_surface)
-        wide_columns[start] = i
-        wide_values[start] = diagonal + kappa
-        # Columns below i before the diagonal, above it after (in no order within each part): the
-        # smoother and the preconditioner's residual work on the two triangles (see _precondition).
-        low = start + 1
-        high = fill - 1
-        while low <= high:
-            if wide_columns[low] < i:
-                low += 1
-            else:
-                wide_columns[low], wide_columns[high] = wide_columns[high], wide_columns[low]
-                wide_values[low], wide_values[high] = wide_values[high], wide_values[low]
-                high -= 1
-        last_lower = low - 1
-        wide_columns[start], wide_columns[last_lower] = wide_columns[last_lower], wide_columns[start]
-        wide_values[start], wide_values[last_lower] = wide_values[last_lower], wide_values[start]
-        counts[i + 1] = fill - start
+        wide_columns[fill] = i
+        wide_values[fill] = diagonal + kappa
+        lower_count[i] = fill - start
+        counts[i + 1] = (fill - start) + 1 + (room[i + 1] - 1 - back)  # lower part, diagonal, upper part
     indptr = np.cumsum(counts)
     columns = np.empty(indptr[m], np.int32)
     values = np.empty(indptr[m])
     for i in prange(m):
         source = room[i]
-        for k in range(indptr[i], indptr[i + 1]):
+        head = indptr[i] + lower_count[i] + 1  # the lower part and the diagonal, then the upper part
+        for k in range(indptr[i], head):
+            columns[k] = wide_columns[source]
+            values[k] = wide_values[source]
+            source += 1
+        source = room[i + 1] - (indptr[i + 1] - head)
+        for k in range(head, indptr[i + 1]):
             columns[k] = wide_columns[source]
             values[k] = wide_values[source]
             source += 1
