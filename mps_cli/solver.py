@@ -743,7 +743,7 @@ class Solver:
         # particles bouncing off a wall held case 1's step at a third of the force limit.
         self._max_acceleration = max(largest_force(acceleration, grad, rho, active), self.case.fluid.gravity)
         courant = self._check_state(dt)
-        volume, _ = interior_volume(n_star[:nf], surface, active, c.n0)
+        volume = interior_volume(n_star[:nf], surface, active, c.n0)
         return StepStats(
             time=self.time,
             dt=dt,
