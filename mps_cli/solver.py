@@ -59,6 +59,7 @@ from mps_cli.updates import (
     dummy_pressures,
     interior_volume,
     largest_force,
+    outside_box,
     place_rigid,
     survey_fluid,
 )
@@ -92,25 +93,6 @@ def spatial_order(position: np.ndarray, cell: float) -> np.ndarray:
     cells = np.floor((position - position.min(axis=0)) / cell)
     key = _spread_bits(cells[:, 0]) | (_spread_bits(cells[:, 1]) << np.uint64(1))
     return np.argsort(key, kind="stable")
-
-
-@compiled(parallel=True)
-def outside_box(position, active, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, sides_below):
-    """Flags of the active particles whose tank coordinates b = R(-angle) (r - origin) lie outside
-    [x_low, x_high] x [y_low, y_high]; with `sides_below` finite, the x bounds only apply at
-    b_y <= sides_below (an open tank has no side wall above its rim)."""
-    n = position.shape[0]
-    outside = np.zeros(n, np.bool_)
-    for i in prange(n):
-        if not active[i]:
-            continue
-        dx = position[i, 0] - ox
-        dy = position[i, 1] - oy
-        bx = cos_a * dx + sin_a * dy
-        by = -sin_a * dx + cos_a * dy
-        beside = (bx < x_low or bx > x_high) and by <= sides_below
-        outside[i] = beside or by < y_low or by > y_high
-    return outside
 
 
 @compiled()

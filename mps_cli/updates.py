@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import prange
 
 from mps_cli.jit import compiled
 
@@ -112,13 +113,39 @@ def interior_volume(number_density, surface, active, n0):
 
 
 @compiled()
+def outside_tank_box(x, y, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, sides_below):
+    """Whether the point (x, y), in tank coordinates b = R(-angle) (r - origin), lies outside
+    [x_low, x_high] x [y_low, y_high]; with `sides_below` finite, the x bounds only apply at
+    b_y <= sides_below (an open tank has no side wall above its rim)."""
+    dx = x - ox
+    dy = y - oy
+    bx = cos_a * dx + sin_a * dy
+    by = -sin_a * dx + cos_a * dy
+    beside = (bx < x_low or bx > x_high) and by <= sides_below
+    return beside or by < y_low or by > y_high
+
+
+@compiled(parallel=True)
+def outside_box(position, active, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, sides_below):
+    """Flags of the active particles outside the box of `outside_tank_box`."""
+    n = position.shape[0]
+    outside = np.zeros(n, np.bool_)
+    for i in prange(n):
+        if active[i]:
+            outside[i] = outside_tank_box(
+                position[i, 0], position[i, 1], ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, sides_below
+            )
+    return outside
+
+
+@compiled()
 def survey_fluid(position, velocity, active, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, dt, l0, limit):
     """The checks after a step, in one pass over the fluid rows.
 
     Returns (bad, leaving, largest_courant, fast, fastest): the first active row with a non-finite
-    position or velocity (-1: none); flags of the active rows whose tank coordinates lie outside
-    [x_low, x_high] x [y_low, y_high]; among the others, the largest |u| dt / l0, how many exceed
-    `limit` and the row of the largest |u| (-1: none)."""
+    position or velocity (-1: none); flags of the active rows outside [x_low, x_high] x [y_low,
+    y_high] in tank coordinates (`outside_tank_box`); among the others, the largest |u| dt / l0,
+    how many exceed `limit` and the row of the largest |u| (-1: none)."""
     n = position.shape[0]
     leaving = np.zeros(n, np.bool_)
     bad = -1
@@ -132,11 +159,9 @@ def survey_fluid(position, velocity, active, ox, oy, cos_a, sin_a, x_low, x_high
         total = position[i, 0] + position[i, 1] + velocity[i, 0] + velocity[i, 1]
         if not math.isfinite(total) and bad < 0:
             bad = i
-        dx = position[i, 0] - ox
-        dy = position[i, 1] - oy
-        bx = cos_a * dx + sin_a * dy
-        by = -sin_a * dx + cos_a * dy
-        if bx < x_low or bx > x_high or by < y_low or by > y_high:
+        if outside_tank_box(
+            position[i, 0], position[i, 1], ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, math.inf
+        ):
             leaving[i] = True
             continue
         speed = math.sqrt(velocity[i, 0] ** 2 + velocity[i, 1] ** 2)
