@@ -7,6 +7,10 @@
   not change the speed.)
 - `reorder_sums`: LLVM may reassociate sums (round-off only) to split them into vector lanes.
   Unlike full fastmath it keeps NaN and infinity, which the CG's stopping test must see.
+- `fused`: LLVM may fuse a * b + c into one instruction with one rounding (round-off only). The
+  order of every sum stays as written, so a pair sum skips a pair beyond r_e and adds nothing
+  for it, bit for bit: the sums on a list filtered to r_e equal those on the longer list, which
+  reassociated sums (their vector lanes fall differently) do not.
 """
 
 from __future__ import annotations
@@ -17,8 +21,12 @@ from typing import Any
 from numba import njit
 
 REORDER_SUMS = {"reassoc", "contract"}
+FUSED = {"contract"}
 
 
-def compiled(parallel: bool = False, reorder_sums: bool = False) -> Callable[[Callable[..., Any]], Any]:
+def compiled(
+    parallel: bool = False, reorder_sums: bool = False, fused: bool = False
+) -> Callable[[Callable[..., Any]], Any]:
     """Decorator: compile a function that takes arrays and scalars only."""
-    return njit(cache=True, error_model="numpy", parallel=parallel, fastmath=REORDER_SUMS if reorder_sums else False)
+    fastmath = REORDER_SUMS if reorder_sums else FUSED if fused else False
+    return njit(cache=True, error_model="numpy", parallel=parallel, fastmath=fastmath)

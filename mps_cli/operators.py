@@ -43,7 +43,20 @@ def weight_scalar(kernel: int, r: float, re: float) -> float:
     return float(weight(kernel, r, re))
 
 
-@compiled(parallel=True)
+@compiled()
+def weight_and_reciprocal(kernel, r, re):
+    """w(r) and 1/r for 0 < r < r_e, with one division: the pair sums need both, and a division
+    costs as much as the rest of a pair's arithmetic. For eq. 4, with d = 0.85 r + 0.15 r_e and
+    q = 1/(r d): w = r_e r q - 1 and 1/r = d q (the same values as r_e/d - 1 and 1/r, to round-off)."""
+    if kernel == 0:
+        d = 0.85 * r + 0.15 * re
+        q = 1.0 / (r * d)
+        return re * r * q - 1.0, d * q
+    inverse = 1.0 / r
+    return re * min(inverse, 1.0 / (_KOSHIZUKA_FLOOR * re)) - 1.0, inverse
+
+
+@compiled(parallel=True, fused=True)
 def density_surface_divergence(position, velocity, offsets, indices, rows, kernel, re, n0):
     """Three sums over the neighbours within r_e, in one pass over the neighbour list:
 
@@ -64,8 +77,11 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
         fx = 0.0
         fy = 0.0
         d = 0.0
+        inside = 0
         xi = position[i, 0]
         yi = position[i, 1]
+        ui = velocity[i, 0]
+        vi = velocity[i, 1]
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
             dx = position[j, 0] - xi
@@ -73,14 +89,15 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
             r2 = dx * dx + dy * dy
             if r2 >= re2 or r2 == 0.0:
                 continue
-            r = math.sqrt(r2)
-            w = weight(kernel, r, re)
-            count[i] += 1
+            w, inverse = weight_and_reciprocal(kernel, math.sqrt(r2), re)
+            inside += 1
             total += w
-            fx -= dx / r * w
-            fy -= dy / r * w
-            d += ((velocity[j, 0] - velocity[i, 0]) * dx + (velocity[j, 1] - velocity[i, 1]) * dy) / r2 * w
+            along = w * inverse  # w / r
+            fx -= dx * along
+            fy -= dy * along
+            d += ((velocity[j, 0] - ui) * dx + (velocity[j, 1] - vi) * dy) * (along * inverse)
         n[i] = total
+        count[i] = inside
         f[i, 0] = DIM / n0 * fx
         f[i, 1] = DIM / n0 * fy
         div[i] = DIM / n0 * d
@@ -127,7 +144,7 @@ def laplacian_scalar(position, phi, offsets, indices, rows, kernel, re, n0_lapla
     return lap
 
 
-@compiled(parallel=True)
+@compiled(parallel=True, fused=True)
 def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
     """Pressure gradient. Sum form, eq. 5: D/n0 sum_j (p_j + p_i)/r_ij^2 (r_j - r_i) w(r_ij).
     Min form (Koshizuka & Oka 1996): D/n0 sum_j (p_j - p_min)/r_ij^2 (r_j - r_i) w(r_ij), with p_min
@@ -150,8 +167,8 @@ def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
             dy = position[j, 1] - position[i, 1]
             r2 = dx * dx + dy * dy
             if r2 > 0.0 and r2 < re * re:
-                w = weight(kernel, math.sqrt(r2), re)
-                c = (p[j] + p[i]) / r2 * w if form == 0 else (p[j] - base) / r2 * w
+                w, inverse = weight_and_reciprocal(kernel, math.sqrt(r2), re)
+                c = ((p[j] + p[i]) if form == 0 else (p[j] - base)) * (w * inverse * inverse)
                 gx += c * dx
                 gy += c * dy
         grad[i, 0] = DIM / n0 * gx
@@ -226,7 +243,7 @@ def _solve_corrected(c11, c12, c22, gx, gy, floor):
     return (c22 * gx - c12 * gy) / det, (c11 * gy - c12 * gx) / det
 
 
-@compiled(parallel=True)
+@compiled(parallel=True, fused=True)
 def corrected_gradient(position, p, offsets, indices, rows, kernel, re, floor, ghost, ghost_gradient, sum_form):
     """Pressure gradient with the corrective matrix (Khayyer & Gotoh 2011; Randles & Libersky 1996):
 
@@ -262,9 +279,9 @@ def corrected_gradient(position, p, offsets, indices, rows, kernel, re, floor, g
             r2 = dx * dx + dy * dy
             if r2 >= re2 or r2 == 0.0:
                 continue
-            w = weight(kernel, math.sqrt(r2), re)
+            w, inverse = weight_and_reciprocal(kernel, math.sqrt(r2), re)
             total += w
-            w /= r2
+            w *= inverse * inverse  # w / r^2
             if ghost[j]:
                 c = (ghost_gradient[j, 0] * dx + ghost_gradient[j, 1] * dy + p[i] - base) * w
             else:
@@ -281,7 +298,7 @@ def corrected_gradient(position, p, offsets, indices, rows, kernel, re, floor, g
     return grad
 
 
-@compiled(parallel=True)
+@compiled(parallel=True, fused=True)
 def shifting_displacement(
     position,
     velocity,
@@ -333,14 +350,16 @@ def shifting_displacement(
             r2 = dx * dx + dy * dy
             if r2 >= re2 or r2 == 0.0:
                 continue
-            r = math.sqrt(r2)
-            w = weight(kernel, r, re)
+            w, inverse = weight_and_reciprocal(kernel, math.sqrt(r2), re)
             n += w
-            near_surface = near_surface or (band and j < rows and surface[j])
-            gx += dx / r2 * w
-            gy += dy / r2 * w
-            fx -= dx / r * w
-            fy -= dy / r * w
+            # `&`, not `and`: three unpredictable branches per pair cost more than the loads.
+            near_surface |= band & (j < rows) & surface[j]
+            along = w * inverse  # w / r
+            fx -= dx * along
+            fy -= dy * along
+            along *= inverse  # w / r^2
+            gx += dx * along
+            gy += dy * along
         if n < sparse * n0:
             continue
         speed = math.hypot(velocity[i, 0], velocity[i, 1])

@@ -108,11 +108,12 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             if r2 >= re2:
                 continue
             w = weight(kernel, math.sqrt(r2), re)
-            mx += w * dx
-            my += w * dy
-            if not dry[j]:
-                wet_x += w * dx
-                wet_y += w * dy
+            if closure:  # the moments serve the closure only, and cost a quarter of the pass
+                mx += w * dx
+                my += w * dy
+                if not dry[j]:
+                    wet_x += w * dx
+                    wet_y += w * dy
             if j >= m or (ghosts and dry[j]):
                 continue  # a ghost: its term is on the right-hand side, or (no ghosts) left out
             diagonal += w

@@ -57,7 +57,9 @@ from mps_cli.updates import (
     add_velocity_change,
     advance_explicit,
     dummy_pressures,
+    fastest_speeds,
     interior_volume,
+    largest_active,
     largest_force,
     outside_box,
     place_rigid,
@@ -515,9 +517,8 @@ class Solver:
         case, l0 = self.case, self.case.particles.spacing
         courant = case.time.courant
         p, nf = self.particles, self.n_fluid
-        active = p.active[:nf]
-        speeds = np.sqrt((p.velocity[:nf][active] ** 2).sum(axis=1))
-        speed = max(float(speeds.max()) if speeds.size else 0.0, float(np.abs(p.velocity[nf:]).max(initial=0.0)))
+        fluid_speed, wall_speed = fastest_speeds(p.velocity, p.active, nf)
+        speed = max(fluid_speed, wall_speed)
         limits = {"dt_max": case.time.dt_max}
         if speed > 0.0:
             limits["courant"] = courant * l0 / speed
@@ -529,7 +530,7 @@ class Solver:
         if nu > 0.0:
             limits["viscous"] = VISCOUS_LIMIT * l0 * l0 / nu
         if self.scalars.pressure_stiff:
-            p_max = float(p.pressure[:nf][active].max(initial=0.0))
+            p_max = largest_active(p.pressure[:nf], p.active)
             if p_max > 0.0:
                 limits["pressure"] = courant * l0 * math.sqrt(case.fluid.density / p_max)
         dt = min(limits.values())

@@ -99,6 +99,42 @@ def largest_force(acceleration, gradient, rho, active):
 
 
 @compiled()
+def fastest_speeds(velocity, active, nf):
+    """For the adaptive step: max |u| over the active fluid rows (0 if none) and max |u_x|, |u_y|
+    over the rows after them (walls and dummies, 0 if none), each NaN if any of its values is NaN
+    (as NumPy's max). One pass, no temporaries: the NumPy lines this replaces took 0.29 ms on
+    9500 rows, where masked copies and a sum over a length-2 axis cost more than the maximum."""
+    fluid = 0.0
+    for i in range(nf):
+        if active[i]:
+            speed = math.sqrt(velocity[i, 0] ** 2 + velocity[i, 1] ** 2)
+            if math.isnan(speed):
+                fluid = math.nan
+                break
+            fluid = max(fluid, speed)
+    wall = 0.0
+    for i in range(nf, velocity.shape[0]):
+        for axis in range(2):
+            value = abs(velocity[i, axis])
+            if math.isnan(value):
+                return fluid, math.nan
+            wall = max(wall, value)
+    return fluid, wall
+
+
+@compiled()
+def largest_active(values, active):
+    """max of values[i] over the active rows of `values`, at least 0; NaN if any of them is NaN."""
+    largest = 0.0
+    for i in range(values.shape[0]):
+        if active[i]:
+            if math.isnan(values[i]):
+                return math.nan
+            largest = max(largest, values[i])
+    return largest
+
+
+@compiled()
 def interior_volume(number_density, surface, active, n0):
     """The mean n*/n0 of the active interior (non-surface) rows of `number_density` (NaN when there
     are none). A diagnostic: summed in row order, where NumPy's mean sums in pairs, so it differs
