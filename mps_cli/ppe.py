@@ -40,7 +40,7 @@ from mps_cli.jit import compiled
 from mps_cli.operators import weight
 
 DIM = 2
-SETUP_SEED = 2012  # pyamg's spectral-radius estimate starts from a random vector: see `_fresh_hierarchy`
+SETUP_SEED = 2012  # pyamg's own spectral-radius estimate starts from a random vector: see `_fresh_hierarchy`
 # Strength of connection of the aggregation: j is a strong neighbour of i when |a_ij| >= theta
 # sqrt(a_ii a_jj). With pyamg's default theta = 0 every neighbour is strong, so an aggregate takes
 # in the kernel's outer rings, whose weights are a few hundredths of the diagonal, and the coarse
@@ -54,6 +54,37 @@ SETUP_SEED = 2012  # pyamg's spectral-radius estimate starts from a random vecto
 # kernel (case 1 11 -> 9, with the paper's method 11 -> 6, the 47 k dam break 17 -> 9); theta =
 # 0.15 cuts into the nearest ring on a strained lattice and fails (76 iterations at 47 k).
 STRENGTH = ("symmetric", {"theta": 0.04})
+PROLONGATION_OMEGA = 4.0 / 3.0  # the Jacobi weight of the prolongation smoother over rho(D^-1 A), as pyamg's
+LANCZOS_STEPS = 25  # steps of the rho(D^-1 A) estimate
+CANDIDATE_SWEEPS = 4  # symmetric Gauss-Seidel sweeps on the near-null-space candidate, as pyamg's
+
+
+@compiled(parallel=True)
+def _row_counts(position, offsets, indices, m, dirichlet, re, dry, ghosts, lower_count, counts):
+    """Entries of each row of `assemble_csr`: the neighbours within r_e that take a column (not a
+    ghost, not beyond the rows, not Dirichlet) and the diagonal; `lower_count` those left of it."""
+    re2 = re * re
+    for i in prange(m):
+        if dirichlet[i]:
+            lower_count[i] = 0
+            counts[i + 1] = 1
+            continue
+        xi = position[i, 0]
+        yi = position[i, 1]
+        lower = 0
+        upper = 0
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
+            # The write pass's own test, `r2 >= re2` skips, so that a NaN distance counts as it writes.
+            column = (not (dx * dx + dy * dy >= re2)) & (j < m)
+            if column:  # only then is j a row, whose flags dirichlet[j] can be read
+                column = not (ghosts and dry[j]) and not dirichlet[j]
+            lower += column & (j < i)
+            upper += column & (j > i)
+        lower_count[i] = lower
+        counts[i + 1] = lower + 1 + upper
 
 
 @compiled(parallel=True)
@@ -67,34 +98,33 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
     neighbour at p = 0. With `closure`, the neighbours missing beyond a free surface are closed
     as a linear field (below).
 
-    One pass over the pairs writes each row into the room its neighbour list gives it (the
-    neighbour count plus the diagonal): the columns below the diagonal from the room's start, those
-    above it from the room's end, chosen without a branch (whether a neighbour's index is below i
-    cannot be predicted); the diagonal follows the lower part, and a copy then closes the gap
-    before the upper part. Rows are not sorted further (a sort per row cost more than the rest of
-    the assembly with r_e = 4 l0; the partition of each row this replaces cost a quarter of it);
-    the AMG setup sorts a copy.
+    Two passes over the pairs: one counts each row's entries (`_row_counts`, distance tests
+    only), the other writes them in place, the columns below the diagonal from the row's start
+    in neighbour order and those above it from the row's end backwards, the slot chosen without
+    a branch (whether a neighbour's index is below i cannot be predicted); the diagonal follows
+    the lower part. Rows are not sorted further (a sort per row cost more than the rest of the
+    assembly with r_e = 4 l0); the AMG setup sorts a copy. Writing into rooms of the neighbour
+    count and closing the gaps afterwards, as before, cost a copy of the matrix: on case 1 with
+    the paper's 4 l0 rows that copy cost more than the counting pass.
     """
-    room = np.empty(m + 1, np.int64)
-    for i in range(m + 1):
-        room[i] = np.int64(offsets[i]) + i
-    wide_columns = np.empty(room[m], np.int32)
-    wide_values = np.empty(room[m])
+    lower_count = np.empty(m, np.int64)
     counts = np.zeros(m + 1, np.int64)
-    lower_count = np.zeros(m, np.int64)  # entries left of the diagonal, per row
+    _row_counts(position, offsets, indices, m, dirichlet, re, dry, ghosts, lower_count, counts)
+    indptr = np.cumsum(counts)
+    columns = np.empty(indptr[m], np.int32)
+    values = np.empty(indptr[m])
     re2 = re * re
     for i in prange(m):
-        start = room[i]
+        start = indptr[i]
         if dirichlet[i]:
             # p_i = 0, scaled like the row it would be, so that an AMG hierarchy built before the
             # particle reached the surface (or after it left) still fits this row's scale.
-            wide_columns[start] = i
-            wide_values[start] = dirichlet_scale
-            counts[i + 1] = 1
+            columns[start] = i
+            values[start] = dirichlet_scale
             continue
         diagonal = 0.0
         fill = start  # lower columns from the row's start, upper ones from its end, branch-free
-        back = room[i + 1] - 1
+        back = indptr[i + 1] - 1
         mx = 0.0  # first moment of every neighbour present, ghosts included
         my = 0.0
         wet_x = 0.0  # ... and of the wet ones only
@@ -120,8 +150,8 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             if not dirichlet[j]:
                 lower = j < i
                 at = fill if lower else back
-                wide_columns[at] = j
-                wide_values[at] = -w
+                columns[at] = j
+                values[at] = -w
                 fill += lower
                 back -= not lower
             elif not dry[j] and r2 < nearest_surface:
@@ -138,25 +168,8 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
             along = -(wet_x * mx + wet_y * my) / wet
             if along < 0.0:
                 diagonal -= along / math.sqrt(nearest_surface)
-        wide_columns[fill] = i
-        wide_values[fill] = diagonal + kappa
-        lower_count[i] = fill - start
-        counts[i + 1] = (fill - start) + 1 + (room[i + 1] - 1 - back)  # lower part, diagonal, upper part
-    indptr = np.cumsum(counts)
-    columns = np.empty(indptr[m], np.int32)
-    values = np.empty(indptr[m])
-    for i in prange(m):
-        source = room[i]
-        head = indptr[i] + lower_count[i] + 1  # the lower part and the diagonal, then the upper part
-        for k in range(indptr[i], head):
-            columns[k] = wide_columns[source]
-            values[k] = wide_values[source]
-            source += 1
-        source = room[i + 1] - (indptr[i + 1] - head)
-        for k in range(head, indptr[i + 1]):
-            columns[k] = wide_columns[source]
-            values[k] = wide_values[source]
-            source += 1
+        columns[fill] = i
+        values[fill] = diagonal + kappa
     return indptr.astype(np.int32), columns, values
 
 
@@ -294,6 +307,7 @@ class PressureSolver:
         pyamg estimates the spectral radius of D^-1 A for its prolongation smoother from a random
         start vector; unseeded, two runs of one case differed by 5e-12 m after 375 steps. Seeded,
         a run repeats bit for bit, and a resumed run (`restore`) follows an uninterrupted one.
+        (`MultilevelCG`'s own setup draws nothing random; the seed serves `PyamgCG`.)
         """
         saved = np.random.get_state()
         np.random.seed(SETUP_SEED)
@@ -374,7 +388,8 @@ class PyamgCG(PressureSolver):
 
 
 class MultilevelCG(PressureSolver):
-    """CG and an AMG V-cycle in Numba, on the hierarchy of a pyamg smoothed-aggregation setup.
+    """CG and an AMG V-cycle in Numba, on a smoothed-aggregation hierarchy (`smoothed_aggregation`,
+    pyamg's method with pyamg's strength and aggregation kernels).
 
     Preconditioner z = M r, V(1,1): on each level down, a forward Gauss-Seidel sweep from zero and
     the restriction of its residual; on the coarsest level (at most `max_coarse` unknowns) a dense
@@ -394,13 +409,9 @@ class MultilevelCG(PressureSolver):
     def _setup(self, matrix: sp.csr_matrix) -> None:
         # A matrix already below max_coarse still gets one coarse level, so the V-cycle has one.
         coarsest = max(1, min(self.max_coarse, matrix.shape[0] // 2))
-        hierarchy = pyamg.smoothed_aggregation_solver(
-            matrix.sorted_indices(), symmetry="symmetric", strength=STRENGTH, max_levels=12, max_coarse=coarsest
-        )
-        levels = hierarchy.levels
-        sizes = [level.A.shape[0] for level in levels]
-        middle = [levels[c].A.tocsr().sorted_indices() for c in range(1, len(levels) - 1)]
-        prolongators = [levels[c].P.tocsr().sorted_indices() for c in range(len(levels) - 1)]
+        matrices, prolongators = smoothed_aggregation(matrix.sorted_indices(), max_levels=12, max_coarse=coarsest)
+        sizes = [a.shape[0] for a in matrices]
+        middle = matrices[1:-1]
         restrictions = [P.T.tocsr().sorted_indices() for P in prolongators]
         vec = np.cumsum([0, *sizes[1:]]).astype(np.int64)  # coarse level c: [vec[c-1], vec[c])
         a_rows, a_ptr, a_col, a_val = _stack(middle)
@@ -410,7 +421,7 @@ class MultilevelCG(PressureSolver):
             a_diag[vec[c - 1] : vec[c]] = local + a_ptr[a_rows[c - 1]]
         self._coarse = (a_rows, a_ptr, a_col, a_val, a_diag)
         self._transfer = (*_stack(prolongators), *_stack(restrictions), vec)
-        self._coarse_inverse = coarse_inverse(levels[-1].A.toarray())
+        self._coarse_inverse = coarse_inverse(matrices[-1].toarray())
         self.levels = sizes
         self._blocks = smoother_blocks(sizes[0])  # the finest level's, for every solve until the next setup
 
@@ -434,6 +445,112 @@ class MultilevelCG(PressureSolver):
             self._transfer, self._coarse_inverse, r, z, np.empty(r.shape[0]), np.empty(r.shape[0]), *self._scratch(),
         )  # fmt: skip
         return z
+
+
+@compiled(reorder_sums=True)
+def _lanczos(indptr, columns, values, scale, v, alphas, betas):
+    """Lanczos on S = diag(scale) A diag(scale) from the unit vector v: the tridiagonal matrix's
+    diagonal in `alphas` and off-diagonal in `betas`; returns the number of steps taken (fewer
+    than len(alphas) if the Krylov space closed)."""
+    n = v.shape[0]
+    previous = np.zeros(n)
+    scaled = np.empty(n)
+    w = np.empty(n)
+    beta = 0.0
+    for step in range(alphas.shape[0]):
+        for i in range(n):
+            scaled[i] = scale[i] * v[i]
+        _spmv(indptr, columns, values, scaled, w)
+        alpha = 0.0
+        for i in range(n):
+            w[i] = scale[i] * w[i] - beta * previous[i]
+            alpha += v[i] * w[i]
+        alphas[step] = alpha
+        norm2 = 0.0
+        for i in range(n):
+            w[i] -= alpha * v[i]
+            norm2 += w[i] * w[i]
+        beta = math.sqrt(norm2)
+        if step == alphas.shape[0] - 1 or beta <= 1e-12 * abs(alpha):
+            return step + 1
+        betas[step] = beta
+        for i in range(n):
+            previous[i] = v[i]
+            v[i] = w[i] / beta
+    return alphas.shape[0]
+
+
+def spectral_radius_estimate(matrix: sp.csr_matrix, diagonal_inverse: np.ndarray, steps: int = LANCZOS_STEPS) -> float:
+    """rho(D^-1 A) of an SPD matrix: the largest Ritz value of `steps` Lanczos steps on
+    D^-1/2 A D^-1/2 (the same eigenvalues, and symmetric, so the three-term recurrence serves
+    and the start vector can be fixed: nothing random). It approaches rho from below: on the
+    eleven saved systems of the README's study, 15 steps fell 0.1-2.2 % short of pyamg's
+    estimate and 25 steps are within 0.5 % of it.
+    """
+    n = matrix.shape[0]
+    steps = max(1, min(steps, n))
+    v = np.cos(np.arange(n) * 2.399963)  # fixed, and far from any eigenvector of a lattice Laplacian
+    v /= np.linalg.norm(v)
+    alphas, betas = np.zeros(steps), np.zeros(steps)
+    indptr, columns, values = _unsigned_csr(matrix)
+    taken = _lanczos(indptr, columns, values, np.sqrt(diagonal_inverse), v, alphas, betas)
+    ritz = scipy.linalg.eigvalsh_tridiagonal(alphas[:taken], betas[: taken - 1])
+    return float(ritz[-1])
+
+
+def relaxed_candidates(matrix: sp.csr_matrix, candidate: np.ndarray, sweeps: int = CANDIDATE_SWEEPS) -> np.ndarray:
+    """The near-null-space candidate after `sweeps` symmetric Gauss-Seidel sweeps on A x = 0 (a
+    forward and a backward sweep each), as pyamg improves it before each fit: the constant is no
+    null vector near Dirichlet rows, and the sweeps bend it down there."""
+    indptr, columns, values = _unsigned_csr(matrix)
+    diagonal_at = _diagonal_positions(indptr, columns)
+    x = np.array(candidate, dtype=np.float64)
+    zero = np.zeros_like(x)
+    for _ in range(sweeps):
+        _gauss_seidel(indptr, columns, values, diagonal_at, zero, x, True)
+        _gauss_seidel(indptr, columns, values, diagonal_at, zero, x, False)
+    return x.reshape(-1, 1)
+
+
+def smoothed_aggregation(
+    matrix: sp.csr_matrix, max_levels: int, max_coarse: int
+) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
+    """The levels of a smoothed-aggregation hierarchy (Vanek, Mandel & Brezina 1996), as pyamg's
+    `smoothed_aggregation_solver` builds them with the near-null space B = 1 and `STRENGTH`:
+
+    C = strong connections of A_l (|a_ij| >= theta sqrt(a_ii a_jj)), aggregates of C (pyamg's
+    standard aggregation), T = the tentative prolongator that fits B on each aggregate,
+    P = (I - omega / rho(D^-1 A_l) D^-1 A_l) T with omega = 4/3, A_(l+1) = P^T A_l P,
+
+    until a level has at most `max_coarse` rows or `max_levels` levels exist. Returns the level
+    matrices (the finest first) and the prolongators. Before each fit B is relaxed as pyamg
+    relaxes it (`relaxed_candidates`). pyamg's own setup spent 40 % of its time estimating rho
+    with a restarted Arnoldi process of full orthogonalisation from a random vector;
+    `spectral_radius_estimate` uses the matrix's symmetry instead, and there is no Python
+    between the levels' kernels but this loop: the setup takes 1.2-2.1 times less CPU time on
+    the eleven saved systems of the README's study, for the same CG iterations on each.
+    """
+    matrices, prolongators = [matrix], []
+    candidates = np.ones((matrix.shape[0], 1))
+    while len(matrices) < max_levels and matrices[-1].shape[0] > max_coarse:
+        a = matrices[-1]
+        strong = pyamg.strength.symmetric_strength_of_connection(a, **STRENGTH[1])
+        aggregates, _ = pyamg.aggregation.standard_aggregation(strong)
+        if aggregates.shape[1] == 0 or aggregates.shape[1] >= a.shape[0]:
+            break  # nothing left to coarsen
+        candidates = relaxed_candidates(a, candidates[:, 0])
+        tentative, candidates = pyamg.aggregation.fit_candidates(aggregates, candidates)
+        tentative = sp.csr_matrix(tentative)
+        diagonal_inverse = 1.0 / a.diagonal()
+        rho = spectral_radius_estimate(a, diagonal_inverse)
+        smoothing = sp.diags(PROLONGATION_OMEGA / rho * diagonal_inverse) @ a
+        prolongator = (tentative - smoothing @ tentative).tocsr()
+        prolongator.sort_indices()
+        coarse = (prolongator.T @ (a @ prolongator)).tocsr()
+        coarse.sort_indices()
+        matrices.append(coarse)
+        prolongators.append(prolongator)
+    return matrices, prolongators
 
 
 def _stack(matrices: list[sp.csr_matrix]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -443,7 +443,7 @@ def test_aggregation_drops_the_kernels_outer_rings(monkeypatch, re):
     """With every neighbour a strong connection (pyamg's theta = 0) the aggregates take in the
     kernel's outermost rings and the coarse levels come out too coarse: on a jittered 80 x 40
     lattice under a free surface, ppe.STRENGTH needs fewer CG iterations to 1e-8 (10 against 13
-    at re = 2.1 l0, 8 against 13 at re = 4 l0)."""
+    at re = 2.1 l0, 7 against 13 at re = 4 l0)."""
     from mps_cli import ppe
 
     rng = np.random.default_rng(3)
@@ -460,3 +460,56 @@ def test_aggregation_drops_the_kernels_outer_rings(monkeypatch, re):
         assert stats.converged
         iterations[name] = stats.iterations
     assert iterations["kept"] < iterations["all strong"]
+
+
+def jittered_lattice_matrix(re: float):
+    """The pressure matrix of a jittered 80 x 40 lattice under a free surface (its top row)."""
+    rng = np.random.default_rng(3)
+    xs, ys = np.meshgrid(np.arange(80) * L0, np.arange(40) * L0)
+    pos = np.stack([xs.ravel(), ys.ravel()], axis=1) + rng.normal(scale=0.05 * L0, size=(3200, 2))
+    dirichlet = pos[:, 1] > 38.5 * L0
+    nl = find_neighbors(pos, 3200, re * L0)
+    return build_matrix(pos, nl.offsets, nl.indices, 3200, dirichlet, 0, re * L0, 0.0, 24.5).sorted_indices()
+
+
+@pytest.mark.parametrize("re", [2.1, 4.0])
+def test_spectral_radius_estimate_approaches_the_largest_eigenvalue_from_below(re):
+    """rho(D^-1 A) of the prolongation smoother, on the finest and the next level, against a dense
+    eigenvalue solve: within 0.5 %, and never above it (a Ritz value)."""
+    import scipy.sparse as sp
+
+    from mps_cli import ppe
+
+    matrix = jittered_lattice_matrix(re)
+    matrices, _ = ppe.smoothed_aggregation(matrix, max_levels=2, max_coarse=100)
+    for a in matrices:
+        diagonal_inverse = 1.0 / a.diagonal()
+        exact = np.linalg.eigvals((sp.diags(diagonal_inverse) @ a).toarray()).real.max()
+        estimate = ppe.spectral_radius_estimate(a, diagonal_inverse)
+        assert 0.995 * exact <= estimate <= exact * (1 + 1e-10)
+
+
+@pytest.mark.parametrize("re", [2.1, 4.0])
+def test_own_smoothed_aggregation_builds_pyamgs_hierarchy(re):
+    """The solver's setup follows pyamg's smoothed aggregation (the same strength, aggregation and
+    candidate relaxation; its own estimate of rho): the same level sizes, the finest prolongator
+    and the first coarse matrix equal to 0.2 % of their largest entries, and each coarse matrix
+    symmetric, P^T A P."""
+    import pyamg
+
+    from mps_cli import ppe
+
+    matrix = jittered_lattice_matrix(re)
+    matrices, prolongators = ppe.smoothed_aggregation(matrix, max_levels=12, max_coarse=100)
+    np.random.seed(ppe.SETUP_SEED)
+    reference = pyamg.smoothed_aggregation_solver(
+        matrix, symmetry="symmetric", strength=ppe.STRENGTH, max_levels=12, max_coarse=100
+    ).levels
+    assert [a.shape[0] for a in matrices] == [level.A.shape[0] for level in reference]
+    p, p_ref = prolongators[0], reference[0].P.tocsr()
+    assert abs(p - p_ref).max() <= 2e-3 * abs(p_ref).max()
+    a1, a1_ref = matrices[1], reference[1].A.tocsr()
+    assert abs(a1 - a1_ref).max() <= 2e-3 * abs(a1_ref).max()
+    for fine, coarse, prolongator in zip(matrices[:-1], matrices[1:], prolongators, strict=True):
+        assert abs(coarse - coarse.T).max() <= 1e-12 * abs(coarse).max()
+        assert abs(coarse - prolongator.T @ fine @ prolongator).max() <= 1e-12 * abs(coarse).max()
