@@ -144,7 +144,7 @@ def laplacian_scalar(position, phi, offsets, indices, rows, kernel, re, n0_lapla
     return lap
 
 
-@compiled(parallel=True, fused=True)
+@compiled(parallel=True)
 def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
     """Pressure gradient. Sum form, eq. 5: D/n0 sum_j (p_j + p_i)/r_ij^2 (r_j - r_i) w(r_ij).
     Min form (Koshizuka & Oka 1996): D/n0 sum_j (p_j - p_min)/r_ij^2 (r_j - r_i) w(r_ij), with p_min
@@ -167,8 +167,8 @@ def gradient(position, p, offsets, indices, rows, kernel, re, n0, form):
             dy = position[j, 1] - position[i, 1]
             r2 = dx * dx + dy * dy
             if r2 > 0.0 and r2 < re * re:
-                w, inverse = weight_and_reciprocal(kernel, math.sqrt(r2), re)
-                c = ((p[j] + p[i]) if form == 0 else (p[j] - base)) * (w * inverse * inverse)
+                w = weight(kernel, math.sqrt(r2), re)
+                c = (p[j] + p[i]) / r2 * w if form == 0 else (p[j] - base) / r2 * w
                 gx += c * dx
                 gy += c * dy
         grad[i, 0] = DIM / n0 * gx
