@@ -10,7 +10,8 @@
 - `fused`: LLVM may fuse a * b + c into one instruction with one rounding (round-off only). The
   order of every sum stays as written, so a pair sum skips a pair beyond r_e and adds nothing
   for it, bit for bit: the sums on a list filtered to r_e equal those on the longer list, which
-  reassociated sums (their vector lanes fall differently) do not.
+  reassociated sums (their vector lanes fall differently) do not. (A pair within one rounding of
+  r_e may be tested otherwise by the unfused filter; its weight there is zero to round-off.)
 """
 
 from __future__ import annotations
