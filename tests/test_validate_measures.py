@@ -72,8 +72,13 @@ def test_the_full_plan_names_the_runs_already_made(validation):
             assert adaptive.case().dt is None
             assert fixed.case().method.preset == adaptive.case().method.preset == preset
             assert fixed.case().time.end == adaptive.case().time.end == 8.0
-    assert "case1_zhang-wan-2012_3mm_dtp0.0002_t8" in runs
-    assert runs["case1_zhang-wan-2012_3mm_dtp0.0002_t8"].overrides == ("time.dt_per_period=0.0002", "time.end=8.0")
+    # The case files' own preset and step need no override; the paper's method is one preset away.
+    assert runs["case1_consistent_3mm_dtp0.0002_t8"].overrides == ("time.dt_per_period=0.0002", "time.end=8.0")
+    assert runs["case1_zhang-wan-2012_3mm_dtp0.0002_t8"].overrides == (
+        "method.preset='zhang-wan-2012'",
+        "time.dt_per_period=0.0002",
+        "time.end=8.0",
+    )
 
 
 def test_every_run_resolves_and_has_a_cost(validation):

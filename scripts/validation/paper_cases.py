@@ -32,6 +32,7 @@ from .runner import (
 )
 
 FILE_SPACING = 0.003  # l0 of cases/case1.toml and case2.toml
+FILE_PRESET = "consistent"  # their method.preset
 CASE_PRESETS = ("zhang-wan-2012", "consistent")
 LABELS = {1: "case 1 (T = 1.3 s)", 2: "case 2 (T = 1.7 s)"}
 
@@ -61,7 +62,7 @@ def case_run(
         extra=extra,
         suffix="" if gamma == PAPER_GAMMA else f"_gamma{gamma:g}",
         spacing_override=l0 != FILE_SPACING,
-        preset_in_overrides=preset != PAPER,
+        preset_in_overrides=preset != FILE_PRESET,
     )
 
 
@@ -208,8 +209,8 @@ class PaperCases(Study):
         runs = self._runs(ctx.plan)
         md = ["## The paper's cases: P1 on the right wall\n"]
         md.append(
-            f"Each case with the paper's method (`zhang-wan-2012`, the files' preset) and the default "
-            f"(`consistent`), at the paper's dt = {ctx.plan.compare_dtp:g} T and with the adaptive step. "
+            f"Each case with the paper's method (`zhang-wan-2012`) and the default (`consistent`, the "
+            f"files' preset), at the paper's dt = {ctx.plan.compare_dtp:g} T and with the adaptive step. "
             "Per period after the first (the start from rest): the largest 2 ms average of P1 and its impulse "
             "(integral of max(p, 0)); double peaks: periods whose 2 ms signal has two or more peaks, each "
             "above 30 % of the period's largest and at least 20 ms apart.\n"

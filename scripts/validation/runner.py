@@ -33,7 +33,7 @@ from mps_cli.store import StoreError, open_run  # noqa: E402
 CASES = ROOT / "cases"
 REFERENCE = ROOT / "reference"  # published measurements, copied with their sources (reference/README.md)
 PRESETS = ("consistent", "zhang-wan-2012", "koshizuka-oka-1996")
-PAPER = "zhang-wan-2012"  # the preset of cases/case1.toml and case2.toml
+PAPER = "zhang-wan-2012"  # the paper's method (cases/case1.toml and case2.toml use the default)
 PAPER_GAMMA = float(METHOD_PRESETS[PAPER]["gamma"])  # runs at other values carry it in their names
 COLOURS = {"consistent": "tab:green", "zhang-wan-2012": "tab:blue", "koshizuka-oka-1996": "tab:red"}
 RHO, G = 1000.0, 9.81
