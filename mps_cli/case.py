@@ -326,7 +326,12 @@ class Solver:
         "CG and V-cycle in Numba on pyamg's hierarchy, or scipy's CG with pyamg's V-cycle",
         choices=("numba", "scipy"),
     )
-    tolerance: float = _key(1e-8, "", "relative residual at which CG stops", gt=0.0, lt=1.0)
+    # 1e-7: on case 1 with the default method (three jitter seeds against five at 1e-8), a still
+    # tank 0.1 m deep, free sloshing at h/L = 0.375 and a dam break, the same results within the
+    # runs' own spread (README, Speed) for 11-15 % fewer CG iterations than 1e-8.
+    tolerance: float = _key(
+        1e-7, "", "relative residual at which CG stops (the norm of b - A p over that of b)", gt=0.0, lt=1.0
+    )
     max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
     courant_limit: float = _key(
         1.0, "", "spacings per step beyond which a particle counts toward a blow-up (solver.blowup_fraction)", gt=0.0
