@@ -75,7 +75,8 @@ def test_one_step_keeps_still_water_still():
     solver = make_solver(parse_case("[motion]\nkind = 'none'\n"))
     stats = solver.step()
     assert stats.max_courant < 0.01
-    assert stats.residual <= 1e-8
+    assert solver.ppe.tolerance == solver.case.solver.tolerance
+    assert stats.residual <= solver.ppe.tolerance  # the solve met the case's tolerance
     assert stats.n_surface == 199  # the top row, one particle per column
 
 
