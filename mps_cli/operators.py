@@ -381,7 +381,10 @@ def shifting_displacement(
     return shift
 
 
-@compiled(parallel=True)
+# Reassociated sums: the viscous sums are vectorised across pairs (1.3-1.5 times faster on one
+# thread, round-off only). No other list's sums must equal them bit for bit, unlike the density
+# and gradient sums (see jit.py).
+@compiled(parallel=True, reorder_sums=True)
 def viscous_acceleration(position, velocity, offsets, indices, nf, kernel, re, n0_laplacian, lam, nu, nu_fluid, gx, gy):
     """Explicit acceleration of the fluid particles (eq. 9): gravity plus two viscous terms,
 

@@ -39,7 +39,7 @@ import numpy as np
 
 from mps_cli.case import Case
 from mps_cli.jit import compiled
-from mps_cli.motion import TankState, to_inertial, to_tank
+from mps_cli.motion import TankState, to_inertial
 from mps_cli.operators import KERNELS, weight
 from mps_cli.particles import FLUID, WALL, Particles
 
@@ -230,22 +230,49 @@ def pressure_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_active
     )
 
 
+@compiled()
+def highest_connected(position, rows, x, cos_a, sin_a, origin_x, origin_y, l0):
+    """The elevation probe's value, in tank coordinates b = R(-angle) (r - origin): the greatest
+    height b_y of a particle of 0..rows-1 with |b_x - x| < l0 that has at least two others within
+    1.5 l0, among those with |b_x - x| < 2.5 l0 (every possible neighbour of the strip). 0 when no
+    particle qualifies."""
+    near_x = np.empty(rows)
+    near_y = np.empty(rows)
+    count = 0
+    for j in range(rows):
+        dx = position[j, 0] - origin_x
+        dy = position[j, 1] - origin_y
+        bx = cos_a * dx + sin_a * dy
+        if abs(bx - x) < 2.5 * l0:
+            near_x[count] = bx
+            near_y[count] = -sin_a * dx + cos_a * dy
+            count += 1
+    # Candidates in the strip, highest first; the first with two neighbours is the surface.
+    in_strip = np.empty(count, np.int64)
+    candidates = 0
+    for k in range(count):
+        if abs(near_x[k] - x) < l0:
+            in_strip[candidates] = k
+            candidates += 1
+    order = np.argsort(-near_y[in_strip[:candidates]])
+    reach2 = (1.5 * l0) ** 2
+    for c in order:
+        k = in_strip[c]
+        neighbours = 0
+        for j in range(count):
+            if j != k and (near_x[j] - near_x[k]) ** 2 + (near_y[j] - near_y[k]) ** 2 < reach2:
+                neighbours += 1
+        if neighbours >= 2:
+            return near_y[k]
+    return 0.0
+
+
 def elevation_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_fluid: int, l0: float) -> float:
-    """Free-surface height at the probe's x: the highest connected fluid particle in a 2 l0 strip."""
-    local = to_tank(particles.position[:n_fluid], tank)
+    """Free-surface height at the probe's x: the highest connected fluid particle in a 2 l0 strip
+    (`highest_connected`)."""
+    cos_a, sin_a = math.cos(tank.angle), math.sin(tank.angle)
     x = spec.position[0]
-    around = np.flatnonzero(np.abs(local[:, 0] - x) < 2.5 * l0)
-    if around.size == 0:
-        return 0.0
-    pts = local[around]
-    in_strip = np.abs(pts[:, 0] - x) < l0
-    best = 0.0
-    for k in np.flatnonzero(in_strip)[np.argsort(-pts[in_strip, 1])]:
-        d = np.hypot(pts[:, 0] - pts[k, 0], pts[:, 1] - pts[k, 1])
-        if np.count_nonzero(d < 1.5 * l0) - 1 >= 2:
-            best = float(pts[k, 1])
-            break
-    return best
+    return float(highest_connected(particles.position, n_fluid, x, cos_a, sin_a, tank.x, tank.y, l0))
 
 
 class ProbeRecorder:

@@ -61,6 +61,16 @@ def test_elevation_is_the_top_of_the_connected_fluid(still):
     assert elevation_at(spec, particles, solver.tank, solver.n_fluid, L0) == pytest.approx(0.06 - L0)
 
 
+def test_elevation_is_measured_in_the_tank_frame(still):
+    """Rolled and moved with the tank, the liquid's top stays at the same tank height."""
+    case, particles, solver = still
+    spec = ProbeSpec("level", "elevation", (0.3, 0.0), 2.1 * L0, 0.0)
+    state = motion.TankState(0.02, -0.01, 0.2, 0.0, 0.0, 0.0)
+    particles.position[:] = motion.to_inertial(particles.body_position, state)
+    assert elevation_at(spec, particles, state, solver.n_fluid, L0) == pytest.approx(0.06)
+    assert elevation_at(spec, particles, solver.tank, solver.n_fluid, L0) != pytest.approx(0.06)
+
+
 def test_time_window_averages_and_interval_thins():
     case = parse_case(
         "[motion]\nkind = 'none'\n[output]\nprobe_interval = 0.01\n"
