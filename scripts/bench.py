@@ -1,7 +1,7 @@
 """Benchmark: ms per step of a case (default: the paper's case 1 at l0 = 0.003 m), by phase.
 
     python scripts/bench.py [CASE] [--steps 300] [--warmup 50] [--set key=value ...]
-    python scripts/bench.py [CASE] --sizes 0.003,0.002,0.0015,0.001 [--chart docs/scaling.png]
+    python scripts/bench.py [CASE] --sizes 0.003,0.002,0.0015,0.001 [--repeat 3] [--chart docs/scaling.png]
     python scripts/bench.py [CASE] --from RUN.h5 --at 4.0 [--set ...]
 
 Runs the solver with probes and streaming output to a temporary file exactly as `mps run` does,
@@ -12,7 +12,10 @@ of a shared machine; compare settings by running them in one session, one at a t
 
 `--sizes` runs the case once per particle spacing (m), each in a process of its own so that its
 peak memory (resident set) is its own, and prints ms per step, ns per particle-step (all
-particles) and peak memory per size; `--chart` draws ns per particle-step against particles.
+particles) and peak memory per size; `--repeat N` runs the sizes N times in turn and keeps, per
+size, the run of median speed (the spread is printed beside it: a shared machine slows single
+runs by tens of percent); `--chart` draws ns per particle-step against particles, with the band
+of +30 % above the cheapest size from 4000 particles up (the speed issue's aim: flat within 30 %).
 `--from RUN.h5 --at T` starts from the frame of a run of the same case nearest to T (positions,
 velocities and pressures): the first steps of a case are calm, and a developed flow costs more per
 step (case 1 at t = 4 s: about 1.4 times its first 200 steps).
@@ -53,6 +56,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=50, help="untimed steps first")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--sizes", default=None, help="comma-separated particle spacings (m): a scaling table")
+    parser.add_argument("--repeat", type=int, default=1, help="with --sizes: runs per size, the median kept")
     parser.add_argument("--chart", type=Path, default=None, help="with --sizes: PNG of ns per particle-step")
     parser.add_argument("--json", action="store_true", help="print one JSON line of the totals instead")
     parser.add_argument("--from", dest="start_run", type=Path, default=None, help="start from a frame of this run")
@@ -167,44 +171,82 @@ def start_from_frame(solver: Solver, path: Path, at: float) -> None:
     print(f"starting from {path} at t = {solver.time:.4f} s")
 
 
+def _run_size(args: argparse.Namespace, spacing: float) -> dict | None:
+    """One benchmark of the case at `spacing`, in a process of its own; its totals, or None."""
+    command = [sys.executable, __file__, args.case, "--json", "--steps", str(args.steps)]
+    command += ["--warmup", str(args.warmup), "--set", f"particles.spacing={spacing}"]
+    for override in args.overrides:
+        command += ["--set", override]
+    done = subprocess.run(command, capture_output=True, text=True, env=os.environ.copy())
+    if done.returncode != 0:
+        print(f"spacing {spacing}: failed\n{done.stderr.strip()}", file=sys.stderr)
+        return None
+    return json.loads(done.stdout.strip().splitlines()[-1]) | {"spacing": spacing}
+
+
+SCALING_RANGE_FROM = 4000  # particles: the aim "flat within 30 %" runs from about 5 k to 100 k
+
+
 def scaling(args: argparse.Namespace) -> None:
-    """One benchmark per spacing, each in its own process (its own peak memory), one at a time."""
+    """Benchmarks per spacing, each in its own process (its own peak memory), one at a time; with
+    `--repeat`, the sizes in turn that many times and the run of median speed kept per size."""
+    spacings = [float(v) for v in args.sizes.split(",")]
+    runs: dict[float, list[dict]] = {spacing: [] for spacing in spacings}
+    for _ in range(max(1, args.repeat)):
+        for spacing in spacings:
+            row = _run_size(args, spacing)
+            if row is not None:
+                runs[spacing].append(row)
     rows = []
-    for spacing in (float(v) for v in args.sizes.split(",")):
-        command = [sys.executable, __file__, args.case, "--json", "--steps", str(args.steps)]
-        command += ["--warmup", str(args.warmup), "--set", f"particles.spacing={spacing}"]
-        for override in args.overrides:
-            command += ["--set", override]
-        done = subprocess.run(command, capture_output=True, text=True, env=os.environ.copy())
-        if done.returncode != 0:
-            print(f"spacing {spacing}: failed\n{done.stderr.strip()}", file=sys.stderr)
+    for spacing in spacings:
+        if not runs[spacing]:
             continue
-        row = json.loads(done.stdout.strip().splitlines()[-1]) | {"spacing": spacing}
+        ordered = sorted(runs[spacing], key=lambda r: r["ms_per_step"])
+        row = ordered[(len(ordered) - 1) // 2] | {"peak_memory_mb": max(r["peak_memory_mb"] for r in ordered)}
+        spread = f"  runs {ordered[0]['ms_per_step']:.2f}-{ordered[-1]['ms_per_step']:.2f}" if len(ordered) > 1 else ""
         rows.append(row)
         print(
             f"l0 {spacing * 1e3:7.4f} mm  {row['particles']:7d} particles ({row['fluid']:7d} fluid)  "
             f"{row['ms_per_step']:8.2f} ms/step  {row['ns_per_particle_step']:6.0f} ns/particle-step  "
             f"{row['fluid_particle_steps_per_s'] / 1e6:6.3f} M fluid particle-steps/s  "
-            f"CG {row['cg_iterations']:5.1f}  peak {row['peak_memory_mb']:7.0f} MB  ({row['threads']} threads)",
+            f"CG {row['cg_iterations']:5.1f}  peak {row['peak_memory_mb']:7.0f} MB  ({row['threads']} threads){spread}",
             flush=True,
         )
     if args.chart and rows:
-        import matplotlib
+        _chart(args, rows)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
 
-        fig, ax = plt.subplots(figsize=(6, 3.6))
-        ax.plot([r["particles"] for r in rows], [r["ns_per_particle_step"] for r in rows], "o-")
-        ax.set_xscale("log")
-        ax.set_ylim(bottom=0)
-        ax.set_xlabel("particles (all kinds)")
-        ax.set_ylabel("ns per particle-step")
-        ax.set_title(f"{Path(args.case).name}, {rows[0]['threads']} Numba thread(s), median of {args.steps} steps")
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(args.chart, dpi=120)
-        print(f"chart: {args.chart}")
+def _chart(args: argparse.Namespace, rows: list[dict]) -> None:
+    """ns per particle-step against particles, each point marked with its CG iterations per step."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    particles = [r["particles"] for r in rows]
+    cost = [r["ns_per_particle_step"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    in_range = [c for n, c in zip(particles, cost, strict=True) if n >= SCALING_RANGE_FROM]
+    if in_range:
+        cheapest = min(in_range)
+        ax.axhspan(cheapest, 1.3 * cheapest, color="tab:green", alpha=0.12, label="within 30 % of the cheapest")
+        ax.legend(loc="lower left", fontsize=8)
+    ax.plot(particles, cost, "o-")
+    for r in rows:
+        ax.annotate(f"{r['cg_iterations']:.1f}", (r["particles"], r["ns_per_particle_step"]), fontsize=7,
+                    textcoords="offset points", xytext=(0, 6), ha="center")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_ylim(0, 1.15 * max(cost))  # room for the iteration labels
+    ax.set_xlabel("particles (all kinds); CG iterations per step marked")
+    ax.set_ylabel("ns per particle-step")
+    repeats = f", median of {args.repeat} runs" if args.repeat > 1 else ""
+    ax.set_title(
+        f"{Path(args.case).name}, {rows[0]['threads']} Numba thread(s), {args.steps} steps{repeats}", fontsize=10
+    )
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(args.chart, dpi=120)
+    print(f"chart: {args.chart}")
 
 
 if __name__ == "__main__":
