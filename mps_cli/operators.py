@@ -58,25 +58,30 @@ def weight_and_reciprocal(kernel, r, re):
 
 @compiled(parallel=True, fused=True)
 def density_surface_divergence(position, velocity, offsets, indices, rows, kernel, re, n0):
-    """Three sums over the neighbours within r_e, in one pass over the neighbour list:
+    """Four sums over the neighbours within r_e, in one pass over the neighbour list:
 
     n_i = sum_j w(r_ij)                                        number density, eq. 6
     F_i = D/n0 sum_j (r_i - r_j)/r_ij w(r_ij)                  surface vector, eq. 16
     <div u>_i = D/n0 sum_j (u_j - u_i).(r_j - r_i)/r_ij^2 w(r_ij)   velocity divergence
+    grad C_i = D/n0 sum_j (r_j - r_i)/r_ij^2 w(r_ij)           concentration gradient (shifting)
 
-    F points out of the fluid at a free surface and vanishes inside a full, regular neighbourhood.
-    Also returns the number of neighbours within r_e (12 inside a square lattice with r_e = 2.1 l0).
+    F points out of the fluid at a free surface and vanishes inside a full, regular neighbourhood;
+    so does grad C, the MPS gradient of n/n0 (see `shifting_displacement`). Also returns the number
+    of neighbours within r_e (12 inside a square lattice with r_e = 2.1 l0).
     """
     n = np.zeros(rows)
     f = np.zeros((rows, 2))
     div = np.zeros(rows)
     count = np.zeros(rows, np.int32)
+    grad_c = np.zeros((rows, 2))
     re2 = re * re
     for i in prange(rows):
         total = 0.0
         fx = 0.0
         fy = 0.0
         d = 0.0
+        cx = 0.0
+        cy = 0.0
         inside = 0
         xi = position[i, 0]
         yi = position[i, 1]
@@ -95,13 +100,18 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
             along = w * inverse  # w / r
             fx -= dx * along
             fy -= dy * along
-            d += ((velocity[j, 0] - ui) * dx + (velocity[j, 1] - vi) * dy) * (along * inverse)
+            along *= inverse  # w / r^2
+            d += ((velocity[j, 0] - ui) * dx + (velocity[j, 1] - vi) * dy) * along
+            cx += dx * along
+            cy += dy * along
         n[i] = total
         count[i] = inside
         f[i, 0] = DIM / n0 * fx
         f[i, 1] = DIM / n0 * fy
         div[i] = DIM / n0 * d
-    return n, f, div, count
+        grad_c[i, 0] = DIM / n0 * cx
+        grad_c[i, 1] = DIM / n0 * cy
+    return n, f, div, count, grad_c
 
 
 @compiled(parallel=True)
@@ -298,24 +308,30 @@ def corrected_gradient(position, p, offsets, indices, rows, kernel, re, floor, g
     return grad
 
 
-@compiled(parallel=True, fused=True)
+@compiled(parallel=True)
+def next_to_free_surface(position, offsets, indices, rows, surface, re):
+    """For each of the first `rows` particles: whether a free-surface particle among them lies
+    within r_e (the band of `shifting_displacement`)."""
+    near = np.zeros(rows, np.bool_)
+    re2 = re * re
+    for i in prange(rows):
+        xi = position[i, 0]
+        yi = position[i, 1]
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            if j >= rows or not surface[j]:
+                continue
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
+            if dx * dx + dy * dy < re2:
+                near[i] = True
+                break
+    return near
+
+
+@compiled(parallel=True)
 def shifting_displacement(
-    position,
-    velocity,
-    surface,
-    offsets,
-    indices,
-    rows,
-    kernel,
-    re,
-    n0,
-    coefficient,
-    dt,
-    l0,
-    cap,
-    max_shift,
-    sparse,
-    band,
+    velocity, surface, near_surface, n, f, grad_c, rows, n0, coefficient, dt, l0, cap, max_shift, sparse
 ):
     """Particle shifting (Lind et al. 2012; Skillen et al. 2013), in MPS form:
 
@@ -327,46 +343,30 @@ def shifting_displacement(
     travels. It is an explicit diffusion of the concentration; `cap` keeps its step stable (at 0.1 a
     step undoes 17 % of an isolated particle's offset). A free-surface particle keeps only the part
     along the surface: dr -= (dr . n) n, n = F/|F| its outward normal, so the surface is not diffused
-    outward (Lind et al. 2012). With `band`, so does a particle with a free-surface neighbour, along
-    its own F: the row under the surface has a truncated neighbourhood too, and its grad C points
-    into the liquid, so without this it is pushed up into the surface. Spray (n < sparse n0) is not
-    shifted; no shift exceeds max_shift.
+    outward (Lind et al. 2012). With a particle's `near_surface` set (`next_to_free_surface`, the
+    method's shift_band), so does a particle with a free-surface neighbour, along its own F: the row
+    under the surface has a truncated neighbourhood too, and its grad C points into the liquid, so
+    without this it is pushed up into the surface. Spray (n < sparse n0) is not shifted; no shift
+    exceeds max_shift.
+
+    n, F and grad C are the sums of `density_surface_divergence` at r*, taken in its pass over the
+    pairs, and D_i takes the corrected velocity. The correction moves a particle by
+    dt^2 |grad p| / rho, about a percent of l0 or less, so grad C at r* is the one after it to
+    within about that fraction, in a shift that is itself an explicit diffusion, first order in
+    time: on case 1 the shift differs from one summed after the correction by 0.4-1.0 % of it
+    (median over 200 steps from t = 1, 4 and 6.5 s), for one pass over the pairs fewer per step.
     """
     shift = np.zeros((rows, 2))
-    re2 = re * re
     for i in prange(rows):
-        xi = position[i, 0]
-        yi = position[i, 1]
-        gx = 0.0
-        gy = 0.0
-        fx = 0.0
-        fy = 0.0
-        n = 0.0
-        near_surface = False
-        for k in range(offsets[i], offsets[i + 1]):
-            j = indices[k]
-            dx = position[j, 0] - xi
-            dy = position[j, 1] - yi
-            r2 = dx * dx + dy * dy
-            if r2 >= re2 or r2 == 0.0:
-                continue
-            w, inverse = weight_and_reciprocal(kernel, math.sqrt(r2), re)
-            n += w
-            # `&`, not `and`: three unpredictable branches per pair cost more than the loads.
-            near_surface |= band & (j < rows) & surface[j]
-            along = w * inverse  # w / r
-            fx -= dx * along
-            fy -= dy * along
-            along *= inverse  # w / r^2
-            gx += dx * along
-            gy += dy * along
-        if n < sparse * n0:
+        if n[i] < sparse * n0:
             continue
         speed = math.hypot(velocity[i, 0], velocity[i, 1])
         diffusion = min(coefficient * l0 * speed * dt, cap * l0 * l0)
-        sx = -diffusion * DIM / n0 * gx
-        sy = -diffusion * DIM / n0 * gy
-        if surface[i] or near_surface:
+        sx = -diffusion * grad_c[i, 0]
+        sy = -diffusion * grad_c[i, 1]
+        if surface[i] or near_surface[i]:
+            fx = f[i, 0]
+            fy = f[i, 1]
             norm = math.hypot(fx, fy)
             if norm > 0.0:
                 along = (sx * fx + sy * fy) / norm

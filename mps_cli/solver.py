@@ -41,6 +41,7 @@ from mps_cli.operators import (
     corrected_gradient,
     density_surface_divergence,
     gradient,
+    next_to_free_surface,
     shifting_displacement,
     viscous_acceleration,
 )
@@ -640,12 +641,17 @@ class Solver:
         lap("explicit")
 
         # Number density, surface flags and velocity divergence at r* (eq. 6, 14-17).
-        n_star, f, div_star, count = density_surface_divergence(
+        n_star, f, div_star, count, grad_c = density_surface_divergence(
             pos, div_velocity, density_pairs.offsets, density_pairs.indices, m, s.kernel, s.re_pnd, c.n0
         )
         surface = classify_surface(
             n_star, f, count, m, s.surface_test, c.n0, s.alpha, s.beta, s.beta_low, self.case.method.min_neighbors
         )
+        near_surface = np.zeros(nf, np.bool_)
+        if s.shifting > 0.0 and s.shift_band:
+            near_surface = next_to_free_surface(
+                pos, density_pairs.offsets, density_pairs.indices, nf, surface, s.re_pnd
+            )
         # Dry boundary: a wall particle on the free-surface side of the test, and the dummies behind it.
         dry = np.zeros(p.count, np.bool_)
         if s.neumann:
@@ -705,10 +711,10 @@ class Solver:
             )
             add_velocity_change(pos, vel, dv, active, dt)
         if s.shifting > 0.0:
-            nl = self._neighbors_now(len(escaped), start_of_step=False)
+            # The concentration's sums are the density pass's at r* (see shifting_displacement).
             pos[:nf] += shifting_displacement(
-                pos, vel, p.surface, nl.offsets, nl.indices, nf, s.kernel, s.re_pnd, c.n0, s.shifting, dt,
-                self.case.particles.spacing, s.shift_cap, s.shift_limit, s.beta_low, s.shift_band,
+                vel, surface, near_surface, n_star, f, grad_c, nf, c.n0, s.shifting, dt,
+                self.case.particles.spacing, s.shift_cap, s.shift_limit, s.beta_low,
             )  # fmt: skip
         if self.wall_guard > 0.0:
             self._guard_walls(active[:nf])

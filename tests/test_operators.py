@@ -86,13 +86,14 @@ def test_divergence_of_a_linear_field_and_density_of_the_lattice(kernel):
     consts = lattice_constants(kernel, 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
     u = np.stack([2.0 * pos[:, 0] + pos[:, 1], 0.5 * pos[:, 0] - 3.0 * pos[:, 1]], axis=1)
-    n, f, div, count = density_surface_divergence(
+    n, f, div, count, grad_c = density_surface_divergence(
         pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 2.1 * L0, consts.n0
     )
     assert count[c] == 12
     assert div[c] == pytest.approx(-1.0, rel=1e-10)
     assert n[c] == pytest.approx(consts.n0, rel=1e-12)
     assert np.hypot(*f[c]) < 1e-12
+    assert np.hypot(*grad_c[c]) < 1e-12  # a regular neighbourhood: nothing to shift
 
 
 def test_flat_surface_vector_separates_the_surface_row():
@@ -101,7 +102,7 @@ def test_flat_surface_vector_separates_the_surface_row():
     pos = pos[pos[:, 1] <= 1e-12]  # fluid below y = 0: the top row is the surface
     consts = lattice_constants("zhang-wan", 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
-    n, f, _, count = density_surface_divergence(
+    n, f, _, count, _ = density_surface_divergence(
         pos, np.zeros_like(pos), nl.offsets, nl.indices, len(pos), 0, 2.1 * L0, consts.n0
     )
     top = np.flatnonzero(np.isclose(pos[:, 1], 0) & np.isclose(pos[:, 0], 0))[0]
@@ -154,7 +155,9 @@ def test_density_surface_divergence_match_reference(kernel):
     u = rng.normal(size=pos.shape)
     re, n0 = 2.1 * L0, 4.9
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
-    n, f, div, count = density_surface_divergence(pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0)
+    n, f, div, count, grad_c = density_surface_divergence(
+        pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0
+    )
     d, r = pair_arrays(pos)
     np.fill_diagonal(r, np.inf)
     w = ref_weight(kernel, r, re)
@@ -165,6 +168,8 @@ def test_density_surface_divergence_match_reference(kernel):
     du = u[None, :, :] - u[:, None, :]
     div_ref = 2 / n0 * ((du * d).sum(axis=2) / r**2 * w).sum(axis=1)
     assert div == pytest.approx(div_ref, rel=1e-10)
+    grad_c_ref = 2 / n0 * (d / r[:, :, None] ** 2 * w[:, :, None]).sum(axis=1)
+    assert grad_c == pytest.approx(grad_c_ref, rel=1e-10, abs=1e-12)
 
 
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
@@ -417,7 +422,7 @@ def test_shifting_band_keeps_the_row_under_the_surface_from_rising_into_it():
     shift; with `band`, so does the row under it, whose truncated neighbourhood otherwise gives a
     grad C pointing down, and so a shift up into the surface."""
     from mps_cli.neighbors import find_neighbors
-    from mps_cli.operators import KERNELS, shifting_displacement
+    from mps_cli.operators import KERNELS, next_to_free_surface, shifting_displacement
 
     l0 = 1.0
     ix, iy = np.meshgrid(np.arange(12), np.arange(8))
@@ -427,11 +432,16 @@ def test_shifting_band_keeps_the_row_under_the_surface_from_rising_into_it():
     velocity = np.ones((rows, 2))  # |u| > 0, so the shift is not zero
     nl = find_neighbors(position, rows, 2.1 * l0)
     n0 = float(sum(2.1 / r - 1 for r in (1, 1, 1, 1, 2**0.5, 2**0.5, 2**0.5, 2**0.5, 2, 2, 2, 2)))  # eq. 3
-    args = (position, velocity, surface, nl.offsets, nl.indices, rows, KERNELS["koshizuka"], 2.1 * l0, n0, 20.0, 0.01,
-            l0, 0.1, 0.2, 0.5)  # fmt: skip
+    kernel = KERNELS["koshizuka"]
+    n, f, _, _, grad_c = density_surface_divergence(
+        position, velocity, nl.offsets, nl.indices, rows, kernel, 2.1 * l0, n0
+    )
+    near = next_to_free_surface(position, nl.offsets, nl.indices, rows, surface, 2.1 * l0)
+    assert near[position[:, 1] >= 5 * l0].all() and not near[position[:, 1] < 5 * l0].any()
+    args = (n, f, grad_c, rows, n0, 20.0, 0.01, l0, 0.1, 0.2, 0.5)
+    plain = shifting_displacement(velocity, surface, np.zeros(rows, np.bool_), *args)
+    banded = shifting_displacement(velocity, surface, near, *args)
     below = (position[:, 1] == 6 * l0) & (position[:, 0] > 2) & (position[:, 0] < 9)
-    plain = shifting_displacement(*args, False)
-    banded = shifting_displacement(*args, True)
     assert (plain[below, 1] > 1e-6).all()  # pushed up, into the surface
     assert np.abs(banded[below, 1]).max() < 1e-12  # the band keeps only the along-surface part
     deep = position[:, 1] < 4 * l0

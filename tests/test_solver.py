@@ -115,7 +115,7 @@ def test_reordered_rows_keep_each_particle_identity_in_the_output():
 
 @pytest.mark.parametrize(("preset", "dt"), [("consistent", 1e-3), ("zhang-wan-2012", 2e-4)])
 def test_a_kept_neighbour_list_holds_every_pair_within_the_kernel_radius(preset, dt):
-    """Wherever a step asks for the neighbour list (at r^n, at r* and before shifting), the list,
+    """Wherever a step asks for the neighbour list (at r^n and at r*), the list,
     built where the particles were some steps before, holds every pair now closer than the largest
     kernel radius. The default method keeps its list over several steps of this sloshing tank and
     builds it again as the liquid moves; the paper's method, whose list has no skin beyond its 4 l0
@@ -145,8 +145,7 @@ def test_a_kept_neighbour_list_holds_every_pair_within_the_kernel_radius(preset,
 
     solver._neighbors_now = checked
     builds = sum(solver.step().neighbor_builds for _ in range(300))
-    shifts = case.method.shifting > 0.0  # (the paper's method does not shift: no third request)
-    assert checks.count(True) == 300 and len(checks) == (900 if shifts else 600)
+    assert checks.count(True) == 300 and len(checks) == 600
     if preset == "consistent":
         assert 300 / 40 < builds < 300 / 2  # kept for a few steps at a time, then built again
     else:
