@@ -400,21 +400,26 @@ def viscous_acceleration(position, velocity, offsets, indices, nf, kernel, re, n
         ay = 0.0
         fx = 0.0
         fy = 0.0
+        xi = position[i, 0]
+        yi = position[i, 1]
+        ui = velocity[i, 0]
+        vi = velocity[i, 1]
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
-            dx = position[j, 0] - position[i, 0]
-            dy = position[j, 1] - position[i, 1]
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
             r2 = dx * dx + dy * dy
-            if r2 >= re2:
-                continue
+            # Selects, not branches: this list has its skin, and whether a pair of it lies within
+            # r_e (or is a fluid pair) cannot be predicted (1.09-1.13 times faster on case 1).
             w = weight(kernel, math.sqrt(r2), re)
-            du = (velocity[j, 0] - velocity[i, 0]) * w
-            dv = (velocity[j, 1] - velocity[i, 1]) * w
+            w = w if r2 < re2 else 0.0
+            du = (velocity[j, 0] - ui) * w
+            dv = (velocity[j, 1] - vi) * w
             ax += du
             ay += dv
-            if j < nf:
-                fx += du
-                fy += dv
+            fluid = 1.0 if j < nf else 0.0
+            fx += du * fluid
+            fy += dv * fluid
         acceleration[i, 0] = gx + scale * (nu * ax + nu_fluid * fx)
         acceleration[i, 1] = gy + scale * (nu * ay + nu_fluid * fy)
     return acceleration
