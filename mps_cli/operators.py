@@ -360,22 +360,24 @@ def shifting_displacement(
     for i in prange(rows):
         if n[i] < sparse * n0:
             continue
-        speed = math.hypot(velocity[i, 0], velocity[i, 1])
+        # sqrt, not hypot: these are far from overflow, and hypot costs several times more.
+        speed = math.sqrt(velocity[i, 0] * velocity[i, 0] + velocity[i, 1] * velocity[i, 1])
         diffusion = min(coefficient * l0 * speed * dt, cap * l0 * l0)
         sx = -diffusion * grad_c[i, 0]
         sy = -diffusion * grad_c[i, 1]
         if surface[i] or near_surface[i]:
             fx = f[i, 0]
             fy = f[i, 1]
-            norm = math.hypot(fx, fy)
-            if norm > 0.0:
-                along = (sx * fx + sy * fy) / norm
-                sx -= along * fx / norm
-                sy -= along * fy / norm
-        length = math.hypot(sx, sy)
-        if length > max_shift:
-            sx *= max_shift / length
-            sy *= max_shift / length
+            norm2 = fx * fx + fy * fy
+            if norm2 > 0.0:
+                along = (sx * fx + sy * fy) / norm2
+                sx -= along * fx
+                sy -= along * fy
+        length2 = sx * sx + sy * sy
+        if length2 > max_shift * max_shift:
+            scale = max_shift / math.sqrt(length2)
+            sx *= scale
+            sy *= scale
         shift[i, 0] = sx
         shift[i, 1] = sy
     return shift
