@@ -641,7 +641,7 @@ class Solver:
         lap("explicit")
 
         # Number density, surface flags and velocity divergence at r* (eq. 6, 14-17).
-        n_star, f, div_star, count, grad_c = density_surface_divergence(
+        n_star, f, div_star, count, grad_c, pair_w_r2 = density_surface_divergence(
             pos, div_velocity, density_pairs.offsets, density_pairs.indices, m, s.kernel, s.re_pnd, c.n0
         )
         surface = classify_surface(
@@ -694,10 +694,10 @@ class Solver:
 
         # Pressure correction of fluid particles (eq. 12-13).
         if s.gradient in (GRADIENTS["corrected"], GRADIENTS["corrected-sum"]):
+            # The particles are still at r*: the density pass's weights of these pairs serve.
             grad = corrected_gradient(
-                pos, p.pressure, density_pairs.offsets, density_pairs.indices, nf, s.kernel, s.re_pnd,
-                s.correction_floor,
-                dry, self._ghost_gradient, s.gradient == GRADIENTS["corrected-sum"],
+                pos, p.pressure, density_pairs.offsets, density_pairs.indices, nf, pair_w_r2, n_star,
+                s.correction_floor, dry, self._ghost_gradient, s.gradient == GRADIENTS["corrected-sum"],
             )  # fmt: skip
         else:
             grad = gradient(

@@ -22,7 +22,7 @@ from mps_cli import motion
 from mps_cli.case import load_case, parse_case
 from mps_cli.cli import main
 from mps_cli.neighbors import find_neighbors
-from mps_cli.operators import GRADIENTS, KERNELS, corrected_gradient, gradient, weight
+from mps_cli.operators import GRADIENTS, KERNELS, corrected_gradient, density_surface_divergence, gradient, weight
 from mps_cli.run import make_solver
 
 from .conftest import CASES
@@ -60,8 +60,11 @@ def centre_gradients(strain) -> dict[str, np.ndarray]:
         for form in ("sum", "min")
     }
     no_ghost, no_gradient = np.zeros(count, np.bool_), np.zeros((count, 2))
+    n, *_, pair_w_r2 = density_surface_divergence(
+        pos, np.zeros_like(pos), nl.offsets, nl.indices, count, KERNEL, RE, n0
+    )
     out["corrected"] = corrected_gradient(
-        pos, p, nl.offsets, nl.indices, count, KERNEL, RE, 0.2, no_ghost, no_gradient, False
+        pos, p, nl.offsets, nl.indices, count, pair_w_r2, n, 0.2, no_ghost, no_gradient, False
     )[centre]
     return out
 

@@ -86,7 +86,7 @@ def test_divergence_of_a_linear_field_and_density_of_the_lattice(kernel):
     consts = lattice_constants(kernel, 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
     u = np.stack([2.0 * pos[:, 0] + pos[:, 1], 0.5 * pos[:, 0] - 3.0 * pos[:, 1]], axis=1)
-    n, f, div, count, grad_c = density_surface_divergence(
+    n, f, div, count, grad_c, _ = density_surface_divergence(
         pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], 2.1 * L0, consts.n0
     )
     assert count[c] == 12
@@ -102,7 +102,7 @@ def test_flat_surface_vector_separates_the_surface_row():
     pos = pos[pos[:, 1] <= 1e-12]  # fluid below y = 0: the top row is the surface
     consts = lattice_constants("zhang-wan", 2.1, 4.0, L0)
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
-    n, f, _, count, _ = density_surface_divergence(
+    n, f, _, count, _, _ = density_surface_divergence(
         pos, np.zeros_like(pos), nl.offsets, nl.indices, len(pos), 0, 2.1 * L0, consts.n0
     )
     top = np.flatnonzero(np.isclose(pos[:, 1], 0) & np.isclose(pos[:, 0], 0))[0]
@@ -155,7 +155,7 @@ def test_density_surface_divergence_match_reference(kernel):
     u = rng.normal(size=pos.shape)
     re, n0 = 2.1 * L0, 4.9
     nl = find_neighbors(pos, len(pos), 4.0 * L0)
-    n, f, div, count, grad_c = density_surface_divergence(
+    n, f, div, count, grad_c, pair_w_r2 = density_surface_divergence(
         pos, u, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re, n0
     )
     d, r = pair_arrays(pos)
@@ -170,6 +170,8 @@ def test_density_surface_divergence_match_reference(kernel):
     assert div == pytest.approx(div_ref, rel=1e-10)
     grad_c_ref = 2 / n0 * (d / r[:, :, None] ** 2 * w[:, :, None]).sum(axis=1)
     assert grad_c == pytest.approx(grad_c_ref, rel=1e-10, abs=1e-12)
+    rows = np.repeat(np.arange(len(pos)), np.diff(nl.offsets.astype(np.int64)))
+    assert pair_w_r2 == pytest.approx((w / r**2)[rows, nl.indices], rel=1e-12)  # 0 beyond r_e
 
 
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
@@ -205,23 +207,28 @@ def test_the_number_density_sums_on_the_pairs_within_re_are_those_on_the_longer_
     longer = find_neighbors(pos, rows, 4.0 * L0)
     within = neighbors_within(longer, pos, re)
     assert within.indices.size < 0.5 * longer.indices.size
-    for a, b in zip(
-        density_surface_divergence(pos, u, longer.offsets, longer.indices, rows, KERNELS[kernel], re, n0),
-        density_surface_divergence(pos, u, within.offsets, within.indices, rows, KERNELS[kernel], re, n0),
-        strict=True,
-    ):
+    *on_longer, longer_w_r2 = density_surface_divergence(
+        pos, u, longer.offsets, longer.indices, rows, KERNELS[kernel], re, n0
+    )
+    *on_within, within_w_r2 = density_surface_divergence(
+        pos, u, within.offsets, within.indices, rows, KERNELS[kernel], re, n0
+    )
+    for a, b in zip(on_longer, on_within, strict=True):
         assert np.array_equal(a, b)
+    # The per-pair weights: those of the pairs within r_e, the same; every other pair's, 0.
+    assert np.array_equal(longer_w_r2[longer_w_r2 != 0.0], within_w_r2)
     for form in (0, 1):
         assert np.array_equal(
             gradient(pos, p, longer.offsets, longer.indices, rows, KERNELS[kernel], re, n0, form),
             gradient(pos, p, within.offsets, within.indices, rows, KERNELS[kernel], re, n0, form),
         )
     ghost, ghost_gradient = rng.uniform(size=rows) < 0.1, rng.normal(size=pos.shape)
+    n = on_longer[0]
     for sum_form in (False, True):
         assert np.array_equal(
-            corrected_gradient(pos, p, longer.offsets, longer.indices, rows, KERNELS[kernel], re, 0.2, ghost,
+            corrected_gradient(pos, p, longer.offsets, longer.indices, rows, longer_w_r2, n, 0.2, ghost,
                                ghost_gradient, sum_form),
-            corrected_gradient(pos, p, within.offsets, within.indices, rows, KERNELS[kernel], re, 0.2, ghost,
+            corrected_gradient(pos, p, within.offsets, within.indices, rows, within_w_r2, n, 0.2, ghost,
                                ghost_gradient, sum_form),
         )  # fmt: skip
 
@@ -433,7 +440,7 @@ def test_shifting_band_keeps_the_row_under_the_surface_from_rising_into_it():
     nl = find_neighbors(position, rows, 2.1 * l0)
     n0 = float(sum(2.1 / r - 1 for r in (1, 1, 1, 1, 2**0.5, 2**0.5, 2**0.5, 2**0.5, 2, 2, 2, 2)))  # eq. 3
     kernel = KERNELS["koshizuka"]
-    n, f, _, _, grad_c = density_surface_divergence(
+    n, f, _, _, grad_c, _ = density_surface_divergence(
         position, velocity, nl.offsets, nl.indices, rows, kernel, 2.1 * l0, n0
     )
     near = next_to_free_surface(position, nl.offsets, nl.indices, rows, surface, 2.1 * l0)
