@@ -120,6 +120,30 @@ def density_surface_divergence(position, velocity, offsets, indices, rows, kerne
     return n, f, div, count, grad_c, pair_w_r2
 
 
+@compiled(parallel=True, fused=True)
+def pair_weights(position, offsets, indices, rows, kernel, re):
+    """w(r_ij) / r_ij^2 of each pair of the first `rows` rows, in list order, 0 beyond r_e (and
+    for coincident particles): the per-pair weights `density_surface_divergence` returns, for a
+    list or a radius it does not sum over (the paper's 4 l0 Laplacian)."""
+    pair_w_r2 = np.empty(indices.shape[0])
+    re2 = re * re
+    for i in prange(rows):
+        xi = position[i, 0]
+        yi = position[i, 1]
+        for k in range(offsets[i], offsets[i + 1]):
+            j = indices[k]
+            dx = position[j, 0] - xi
+            dy = position[j, 1] - yi
+            r2 = dx * dx + dy * dy
+            if r2 >= re2 or r2 == 0.0:
+                pair_w_r2[k] = 0.0
+                continue
+            w, inverse = weight_and_reciprocal(kernel, math.sqrt(r2), re)
+            along = w * inverse
+            pair_w_r2[k] = along * inverse
+    return pair_w_r2
+
+
 @compiled(parallel=True)
 def classify_surface(n, f, count, rows, test, n0, alpha, beta, beta_low, min_neighbors):
     """Free-surface flags. Vector test (eq. 15-17): n < beta_low n0 -> surface, n >= beta n0 ->

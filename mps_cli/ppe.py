@@ -37,7 +37,7 @@ from numba import prange
 from threadpoolctl import threadpool_limits
 
 from mps_cli.jit import compiled
-from mps_cli.operators import weight
+from mps_cli.operators import pair_weights
 
 DIM = 2
 SETUP_SEED = 2012  # pyamg's own spectral-radius estimate starts from a random vector: see `_fresh_hierarchy`
@@ -60,25 +60,21 @@ CANDIDATE_SWEEPS = 4  # symmetric Gauss-Seidel sweeps on the near-null-space can
 
 
 @compiled(parallel=True)
-def _row_counts(position, offsets, indices, m, dirichlet, re, dry, ghosts, lower_count, counts):
-    """Entries of each row of `assemble_csr`: the neighbours within r_e that take a column (not a
-    ghost, not beyond the rows, not Dirichlet) and the diagonal; `lower_count` those left of it."""
-    re2 = re * re
+def _row_counts(offsets, indices, m, dirichlet, pair_w_r2, dry, ghosts, lower_count, counts):
+    """Entries of each row of `assemble_csr`: the neighbours within r_e (a weight that is not 0)
+    that take a column (not a ghost, not beyond the rows, not Dirichlet) and the diagonal;
+    `lower_count` those left of it."""
     for i in prange(m):
         if dirichlet[i]:
             lower_count[i] = 0
             counts[i + 1] = 1
             continue
-        xi = position[i, 0]
-        yi = position[i, 1]
         lower = 0
         upper = 0
         for k in range(offsets[i], offsets[i + 1]):
             j = indices[k]
-            dx = position[j, 0] - xi
-            dy = position[j, 1] - yi
-            # The write pass's own test, `r2 >= re2` skips, so that a NaN distance counts as it writes.
-            column = (not (dx * dx + dy * dy >= re2)) & (j < m)
+            # The write pass's own test, so that a NaN weight counts as it writes.
+            column = (pair_w_r2[k] != 0.0) & (j < m)
             if column:  # only then is j a row, whose flags dirichlet[j] can be read
                 column = not (ghosts and dry[j]) and not dirichlet[j]
             lower += column & (j < i)
@@ -88,8 +84,12 @@ def _row_counts(position, offsets, indices, m, dirichlet, re, dry, ghosts, lower
 
 
 @compiled(parallel=True)
-def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale, dry, ghosts, closure):
+def assemble_csr(position, offsets, indices, m, dirichlet, pair_w_r2, kappa, dirichlet_scale, dry, ghosts, closure):
     """CSR arrays (indptr, columns, values) of the matrix sum_j w_ij (p_i - p_j) described above.
+
+    `pair_w_r2` holds w_ij / r_ij^2 for each pair of the list (0 beyond r_e: `pair_weights`, or
+    the number-density pass's when the Laplacian has its radius); w_ij = (w_ij / r_ij^2) r_ij^2
+    then takes no square root and no division.
 
     `kappa` is the quasi-compressible term added to the diagonal of every non-Dirichlet row (see
     `compressibility_kappa`); `dirichlet_scale` is the diagonal of a Dirichlet row (the equation
@@ -109,11 +109,10 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
     """
     lower_count = np.empty(m, np.int64)
     counts = np.zeros(m + 1, np.int64)
-    _row_counts(position, offsets, indices, m, dirichlet, re, dry, ghosts, lower_count, counts)
+    _row_counts(offsets, indices, m, dirichlet, pair_w_r2, dry, ghosts, lower_count, counts)
     indptr = np.cumsum(counts)
     columns = np.empty(indptr[m], np.int32)
     values = np.empty(indptr[m])
-    re2 = re * re
     for i in prange(m):
         start = indptr[i]
         if dirichlet[i]:
@@ -131,13 +130,14 @@ def assemble_csr(position, offsets, indices, m, dirichlet, kernel, re, kappa, di
         wet_y = 0.0
         nearest_surface = np.inf
         for k in range(offsets[i], offsets[i + 1]):
+            w = pair_w_r2[k]
+            if w == 0.0:
+                continue  # beyond r_e
             j = indices[k]
             dx = position[j, 0] - position[i, 0]
             dy = position[j, 1] - position[i, 1]
             r2 = dx * dx + dy * dy
-            if r2 >= re2:
-                continue
-            w = weight(kernel, math.sqrt(r2), re)
+            w *= r2
             if closure:  # the moments serve the closure only, and cost a quarter of the pass
                 mx += w * dx
                 my += w * dy
@@ -187,7 +187,7 @@ def source_vector(n_star, div_star, p_previous, dirichlet, m, n0, n0_laplacian, 
 
 
 @compiled(parallel=True)
-def neumann_ghost_term(position, offsets, indices, m, dirichlet, kernel, re, ghost_gradient, dry):
+def neumann_ghost_term(position, offsets, indices, m, dirichlet, pair_w_r2, ghost_gradient, dry):
     """Right-hand-side term of the Neumann ghosts of each row: dummies and dry wall particles.
 
     Row i sees a ghost j at p_j = p_i + G_j . (r_j - r_i), the pressure extended past the wall with
@@ -199,7 +199,6 @@ def neumann_ghost_term(position, offsets, indices, m, dirichlet, kernel, re, gho
     part of G_j, which the true field need not share, cancels between ghosts on either side.
     """
     ghost = np.zeros(m)
-    re2 = re * re
     for i in prange(m):
         if dirichlet[i]:
             continue
@@ -208,12 +207,12 @@ def neumann_ghost_term(position, offsets, indices, m, dirichlet, kernel, re, gho
             j = indices[k]
             if j < m and not dry[j]:
                 continue
+            w = pair_w_r2[k]  # w / r^2, as in `assemble_csr`
+            if w == 0.0:
+                continue
             dx = position[j, 0] - position[i, 0]
             dy = position[j, 1] - position[i, 1]
-            r2 = dx * dx + dy * dy
-            if r2 >= re2:
-                continue
-            w = weight(kernel, math.sqrt(r2), re)
+            w *= dx * dx + dy * dy
             total += w * (ghost_gradient[j, 0] * dx + ghost_gradient[j, 1] * dy)
         ghost[i] = total
     return ghost
@@ -247,12 +246,16 @@ def build_matrix(
     dry: np.ndarray | None = None,
     ghosts: bool = False,
     closure: bool = False,
+    pair_w_r2: np.ndarray | None = None,
 ) -> sp.csr_matrix:
-    """The SPD pressure matrix as a scipy CSR matrix, each row split at its diagonal (`assemble_csr`)."""
+    """The SPD pressure matrix as a scipy CSR matrix, each row split at its diagonal (`assemble_csr`).
+    `pair_w_r2`: the list's weights w / r^2 at `re` if already summed (see `pair_weights`)."""
     if dry is None:
         dry = np.zeros(position.shape[0], np.bool_)
+    if pair_w_r2 is None:
+        pair_w_r2 = pair_weights(position, offsets, indices, m, kernel, re)
     indptr, columns, values = assemble_csr(
-        position, offsets, indices, m, dirichlet, kernel, re, kappa, dirichlet_scale, dry, ghosts, closure
+        position, offsets, indices, m, dirichlet, pair_w_r2, kappa, dirichlet_scale, dry, ghosts, closure
     )
     return sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
 

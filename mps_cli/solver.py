@@ -42,6 +42,7 @@ from mps_cli.operators import (
     density_surface_divergence,
     gradient,
     next_to_free_surface,
+    pair_weights,
     shifting_displacement,
     viscous_acceleration,
 )
@@ -661,15 +662,21 @@ class Solver:
         lap("density_surface")
 
         kappa = compressibility_kappa(self.case.method.sound_speed, c.n0_laplacian, c.lam, dt)
+        # The Laplacian's weights: the density pass's where it sums the same pairs at its radius
+        # (the default method), else their own pass (the paper's 4 l0 Laplacian).
+        if density_pairs is near and s.re_laplacian == s.re_pnd:
+            laplacian_w_r2 = pair_w_r2
+        else:
+            laplacian_w_r2 = pair_weights(pos, near.offsets, near.indices, m, s.kernel, s.re_laplacian)
         matrix = build_matrix(
             pos, near.offsets, near.indices, m, surface, s.kernel, s.re_laplacian, kappa, c.n0_laplacian,
-            dry, s.neumann, s.closure,
+            dry, s.neumann, s.closure, laplacian_w_r2,
         )  # fmt: skip
         b = source_vector(
             n_star, div_star, p.pressure, surface, m, c.n0, c.n0_laplacian, c.lam, rho, dt, s.gamma, kappa
         )
         if s.neumann:
-            b += neumann_ghost_term(pos, near.offsets, near.indices, m, surface, s.kernel, s.re_laplacian,
+            b += neumann_ghost_term(pos, near.offsets, near.indices, m, surface, laplacian_w_r2,
                                     self._ghost_gradient, dry)  # fmt: skip
         x0 = np.where(surface, 0.0, p.pressure[:m])
         lap("ppe_assembly")

@@ -16,6 +16,7 @@ from mps_cli.operators import (
     gradient,
     laplacian_scalar,
     minimum_distance,
+    pair_weights,
     viscous_acceleration,
 )
 from mps_cli.ppe import assemble_csr, build_matrix, source_vector
@@ -172,6 +173,8 @@ def test_density_surface_divergence_match_reference(kernel):
     assert grad_c == pytest.approx(grad_c_ref, rel=1e-10, abs=1e-12)
     rows = np.repeat(np.arange(len(pos)), np.diff(nl.offsets.astype(np.int64)))
     assert pair_w_r2 == pytest.approx((w / r**2)[rows, nl.indices], rel=1e-12)  # 0 beyond r_e
+    # The Laplacian's own pass, where the density pass's list or radius is not its: the same values.
+    assert np.array_equal(pair_weights(pos, nl.offsets, nl.indices, len(pos), KERNELS[kernel], re), pair_w_r2)
 
 
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
@@ -300,8 +303,9 @@ def test_ppe_matrix_matches_dense_reference_and_is_spd(kernel):
     assert np.allclose(matrix, matrix.T)
     assert np.linalg.eigvalsh(matrix).min() > 0
     no_dry = np.zeros(len(pos), np.bool_)
+    pair_w_r2 = pair_weights(pos, nl.offsets, nl.indices, m, KERNELS[kernel], re)
     indptr, columns, _ = assemble_csr(
-        pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 0.0, 1.0, no_dry, False, False
+        pos, nl.offsets, nl.indices, m, dirichlet, pair_w_r2, 0.0, 1.0, no_dry, False, False
     )
     for i in range(m):
         row = columns[indptr[i] : indptr[i + 1]]
