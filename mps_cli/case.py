@@ -326,11 +326,13 @@ class Solver:
         "CG and V-cycle in Numba on pyamg's hierarchy, or scipy's CG with pyamg's V-cycle",
         choices=("numba", "scipy"),
     )
-    # 1e-7: on case 1 with the default method (three jitter seeds against five at 1e-8), a still
-    # tank 0.1 m deep, free sloshing at h/L = 0.375 and a dam break, the same results within the
-    # runs' own spread (README, Speed) for 11-15 % fewer CG iterations than 1e-8.
+    # 1e-6: the pressure it leaves differs from the exact solution of the step's system by at most
+    # 0.013 Pa in case 1's developed flow (2e-5 of rho g h; 1e-6 of rho g h in still water), a hundredth
+    # of the method's own hydrostatic error; on case 1 (ten jitter seeds at 1e-6 and at 1e-7), a still
+    # tank 0.1 m deep, free sloshing at h/L = 0.375 and a dam break the same results within the runs'
+    # own spread, for 13 % fewer CG iterations than 1e-7 (README, Speed; docs/speed/history.md).
     tolerance: float = _key(
-        1e-7, "", "relative residual at which CG stops (the norm of b - A p over that of b)", gt=0.0, lt=1.0
+        1e-6, "", "relative residual at which CG stops (the norm of b - A p over that of b)", gt=0.0, lt=1.0
     )
     max_iterations: int = _key(500, "", "CG iterations before the solve counts as failed", ge=1)
     courant_limit: float = _key(

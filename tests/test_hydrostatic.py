@@ -54,3 +54,36 @@ def test_level_and_volume_hold(settled):
     case, *_, level, _holes, volume = settled
     assert np.median(level) == pytest.approx(case.still_depth, abs=case.particles.spacing)
     assert abs(volume.mean() - 1.0) < 0.01
+
+
+def test_the_default_cg_tolerance_leaves_an_algebraic_error_far_below_the_methods_own():
+    """Still water's pressure equation at case 1's spacing, solved from zero to the default
+    `solver.tolerance`, is within 1e-5 rho g h of the exact solution of that system: a hundredth of
+    the method's own error in still water (0.1-0.2 % of rho g h), so the tolerance is not what limits
+    a pressure. (At a tolerance of 1e-5 this system keeps 1.3e-5 rho g h, at 1e-6 1.6e-6.)"""
+    import scipy.sparse.linalg as spla
+
+    from mps_cli.case import load_case
+    from mps_cli.ppe import MultilevelCG
+    from mps_cli.run import make_solver
+
+    from .conftest import CASES
+
+    case = load_case(CASES / "hydrostatic.toml", ["particles.spacing=0.003"])
+    solver = make_solver(case)
+    systems = []
+    solve = solver.ppe.solve
+
+    def keep(matrix, b, x0):
+        systems.append((matrix.copy(), b.copy()))
+        return solve(matrix, b, x0)
+
+    solver.ppe.solve = keep
+    for _ in range(30):  # past the start's first adjustments
+        solver.step()
+    matrix, b = systems[-1]
+    exact = spla.spsolve(matrix.tocsc(), b)
+    x, stats = MultilevelCG(case.solver.tolerance, 500).solve(matrix, b, np.zeros_like(b))
+    assert stats.converged
+    rho_g_h = case.fluid.density * case.fluid.gravity * case.fluid.depth
+    assert np.abs(x - exact).max() < 1e-5 * rho_g_h
