@@ -327,10 +327,11 @@ class Solver:
         choices=("numba", "scipy"),
     )
     # 1e-6: the pressure it leaves differs from the exact solution of the step's system by at most
-    # 0.013 Pa in case 1's developed flow (2e-5 of rho g h; 1e-6 of rho g h in still water), a hundredth
-    # of the method's own hydrostatic error; on case 1 (ten jitter seeds at 1e-6 and at 1e-7), a still
-    # tank 0.1 m deep, free sloshing at h/L = 0.375 and a dam break the same results within the runs'
-    # own spread, for 13 % fewer CG iterations than 1e-7 (README, Speed; docs/speed/history.md).
+    # 0.013 Pa in case 1's developed flow (2e-5 of rho g h; under 2e-6 of it in still water), about
+    # a hundredth of the method's own hydrostatic error; on case 1 (ten jitter seeds at 1e-6 and at
+    # 1e-7), a still tank 0.1 m deep, free sloshing at h/L = 0.375 and a dam break the same results
+    # within the runs' own spread, for 13 % fewer CG iterations than 1e-7 (README, Speed;
+    # docs/speed/history.md).
     tolerance: float = _key(
         1e-6, "", "relative residual at which CG stops (the norm of b - A p over that of b)", gt=0.0, lt=1.0
     )
