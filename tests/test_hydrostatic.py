@@ -69,19 +69,19 @@ def test_the_default_cg_tolerance_leaves_an_algebraic_error_far_below_the_method
 
     from .conftest import CASES
 
-    case = load_case(CASES / "hydrostatic.toml", ["particles.spacing=0.003"])
+    case = load_case(CASES / "hydrostatic.toml")  # l0 = 3 mm, as case 1
     solver = make_solver(case)
-    systems = []
+    last = {}
     solve = solver.ppe.solve
 
     def keep(matrix, b, x0):
-        systems.append((matrix.copy(), b.copy()))
+        last["system"] = (matrix, b)  # assembled anew each step, so no copy is needed
         return solve(matrix, b, x0)
 
     solver.ppe.solve = keep
     for _ in range(30):  # past the start's first adjustments
         solver.step()
-    matrix, b = systems[-1]
+    matrix, b = last["system"]
     exact = spla.spsolve(matrix.tocsc(), b)
     x, stats = MultilevelCG(case.solver.tolerance, 500).solve(matrix, b, np.zeros_like(b))
     assert stats.converged
