@@ -340,7 +340,17 @@ class Solver:
         1.0, "", "spacings per step beyond which a particle counts toward a blow-up (solver.blowup_fraction)", gt=0.0
     )
     hierarchy_reuse: int = _key(
-        50, "steps", "steps one AMG setup is reused by the preconditioner (1 = set up every step)", ge=1
+        100, "steps", "most steps one AMG setup is reused by the preconditioner (1 = set up every step)", ge=1
+    )
+    # About what a setup costs in CG iterations on one thread, measured (docs/speed/history.md,
+    # 2026-12-23 evening): 33-36 in case 1 at 3 mm, 30 at 1 mm; on two threads an iteration is
+    # cheaper and a setup is not (it runs on one core), so 40 lies between.
+    hierarchy_worth: int = _key(
+        40,
+        "",
+        "CG iterations an aged AMG setup may cost beyond its first solve's before it is set up again "
+        "(0 = every solver.hierarchy_reuse steps only)",
+        ge=0,
     )
     blowup_fraction: float = _key(
         0.005,

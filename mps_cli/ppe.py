@@ -282,24 +282,34 @@ class SolveStats:
 class PressureSolver:
     """CG preconditioned by a pyamg smoothed-aggregation hierarchy, warm-started by the caller.
 
-    The hierarchy is rebuilt every `reuse` solves; an older one is only a preconditioner, so the
-    answer still meets the tolerance, just in more iterations. A solve that fails with an old
-    hierarchy is retried once with a fresh one before it is reported as failed. Subclasses choose
-    where the iterations run.
+    A hierarchy is kept for later solves, and set up again when it has aged too much. An older one
+    is only a preconditioner, so the answer still meets the tolerance, just in more iterations: as
+    the particles move, its prolongators keep the couplings of the particles' old places (walls
+    sliding past the liquid, the free surface moving), and the iterations grow step by step (case 1
+    from t = 4 s: 8 after a setup, 14 after 60 solves, against 7-8 with a fresh setup each time).
+    Rent or buy (the ski-rental rule, 2-competitive): the iterations each solve takes beyond the
+    first solve after the setup are summed, and once they reach `worth`, about what a setup costs
+    in iterations, the next solve sets up again; every `reuse` solves in any case, and `worth` = 0
+    keeps only that fixed period. The rule counts iterations, not seconds, so a run repeats bit for
+    bit on any machine and thread count. A solve that fails with an old hierarchy is retried once
+    with a fresh one before it is reported as failed. Subclasses choose where the iterations run.
     """
 
-    def __init__(self, tolerance: float, max_iterations: int, reuse: int = 1):
+    def __init__(self, tolerance: float, max_iterations: int, reuse: int = 1, worth: int = 0):
         single_blas_thread()  # process-wide, after scipy.linalg has loaded its BLAS
         self.tolerance = tolerance
         self.max_iterations = max_iterations
         self.reuse = reuse
+        self.worth = worth
         self._age = reuse  # no hierarchy yet
         self._shape: tuple[int, int] | None = None
+        self._first_iterations = 0  # of the first solve after the last setup
+        self._aged_iterations = 0  # summed beyond that count since
 
     @property
     def setup_due(self) -> bool:
         """The next solve sets up a new hierarchy (so the unknowns may be renumbered before it)."""
-        return self._age >= self.reuse
+        return self._age >= self.reuse or (self.worth > 0 and self._aged_iterations >= self.worth)
 
     def _setup(self, matrix: sp.csr_matrix) -> None:
         raise NotImplementedError
@@ -324,9 +334,17 @@ class PressureSolver:
         """Solves since the last hierarchy setup (`reuse` or more: the next solve sets one up)."""
         return self._age
 
-    def restore(self, matrix: sp.csr_matrix | None, age: int) -> None:
+    @property
+    def aging(self) -> tuple[int, int]:
+        """The setup rule's counts: the iterations of the first solve after the last setup, and
+        those the later solves took beyond it, summed."""
+        return self._first_iterations, self._aged_iterations
+
+    def restore(self, matrix: sp.csr_matrix | None, age: int, aging: tuple[int, int] = (0, 0)) -> None:
         """Continue a saved run: the hierarchy set up again from `matrix`, the one of the last
-        setup, `age` solves ago (None: the run had no setup yet)."""
+        setup, `age` solves ago (None: the run had no setup yet), with the setup rule's counts
+        (`aging`)."""
+        self._first_iterations, self._aged_iterations = aging
         if matrix is None:
             self._age, self._shape = self.reuse, None
             return
@@ -345,12 +363,17 @@ class PressureSolver:
             setup_seconds += self._timed_setup(matrix)
             self._age, self._shape, rebuilt = 0, matrix.shape, True
         x, iterations, residual = self._cg(matrix, b, x0, b_norm)
+        latest = iterations  # those with the hierarchy the next solves keep
         if residual > self.tolerance and not rebuilt:
             setup_seconds += self._timed_setup(matrix)
             self._age, rebuilt = 0, True
-            x, more, residual = self._cg(matrix, b, x, b_norm)
-            iterations += more
+            x, latest, residual = self._cg(matrix, b, x, b_norm)
+            iterations += latest
         self._age += 1
+        if rebuilt:
+            self._first_iterations, self._aged_iterations = latest, 0
+        else:
+            self._aged_iterations += max(0, latest - self._first_iterations)
         converged = bool(residual <= self.tolerance and np.all(np.isfinite(x)))
         return x, SolveStats(iterations, residual, converged, rebuilt, setup_seconds)
 

@@ -50,8 +50,9 @@ if TYPE_CHECKING:
 CLOCK = ("time", "dt", "max_acceleration", "next_frame", "next_probe", "wall_seconds")
 """The float64 scalars of the restart state (`clock`): solver time and last step, the force limit of
 the next adaptive step, when the next frame and probe sample are due, wall time so far."""
-COUNTERS = ("steps", "reordered_at", "ppe_age")
-"""Its integers (`counters`): steps, the step of the last renumbering, solves since the AMG setup."""
+COUNTERS = ("steps", "reordered_at", "ppe_age", "ppe_first_iterations", "ppe_aged_iterations")
+"""Its integers (`counters`): steps, the step of the last renumbering, solves since the AMG setup, and
+the setup rule's counts (`PressureSolver.aging`; since restart layout 2, store.RESTART_LAYOUT)."""
 RESUMABLE = ("completed", "interrupted", "killed", "running")  # running: when its writer died
 
 
@@ -203,7 +204,7 @@ def restart_arrays(
         "clock": np.array(
             [s.time, s.dt, s.max_acceleration, next_frame, recorder.next_sample_time, wall_seconds], np.float64
         ),
-        "counters": np.array([s.steps, s.reordered_at, s.ppe_age], np.int64),
+        "counters": np.array([s.steps, s.reordered_at, s.ppe_age, *s.ppe_aging], np.int64),
         "amg_indptr": np.zeros(0, np.int64) if matrix is None else matrix.indptr.astype(np.int64),
         "amg_indices": np.zeros(0, np.int64) if matrix is None else matrix.indices.astype(np.int64),
         "amg_data": np.zeros(0) if matrix is None else matrix.data,
@@ -250,6 +251,7 @@ def restore(solver: Solver, recorder: ProbeRecorder, record: RestartRecord) -> t
             max_acceleration=clock["max_acceleration"],
             reordered_at=counters["reordered_at"],
             ppe_age=counters["ppe_age"],
+            ppe_aging=(counters["ppe_first_iterations"], counters["ppe_aged_iterations"]),
             setup_matrix=matrix,
         )
     )

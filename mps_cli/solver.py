@@ -71,7 +71,8 @@ from mps_cli.updates import (
 if TYPE_CHECKING:
     from mps_cli.geometry import LatticeConstants
 
-# ppe_setup: the AMG hierarchy, set up every solver.hierarchy_reuse steps (its mean is its cost per step)
+# ppe_setup: the AMG hierarchy, set up when solver.hierarchy_worth or solver.hierarchy_reuse says (its mean is
+# its cost per step)
 PHASES = ("neighbors", "explicit", "density_surface", "ppe_assembly", "ppe_setup", "ppe_solve", "correction")
 
 NEIGHBOR_SKIN = 0.5  # l0 beyond the largest kernel radius: the list is kept while no pair moved this much
@@ -269,6 +270,7 @@ class SolverState:
     max_acceleration: float  # m/s^2, the last step's: the force condition of the next adaptive step
     reordered_at: int  # the step of the last renumbering of the fluid rows
     ppe_age: int  # solves since the last AMG setup
+    ppe_aging: tuple[int, int]  # the setup rule's counts (PressureSolver.aging)
     setup_matrix: sp.csr_matrix | None  # the PPE matrix of that setup (None: none yet)
 
 
@@ -371,7 +373,10 @@ class Solver:
         self.gravity = np.array([0.0, -case.fluid.gravity])
         solver_settings = case.solver
         self.ppe: PressureSolver = SOLVERS[solver_settings.engine](
-            solver_settings.tolerance, solver_settings.max_iterations, solver_settings.hierarchy_reuse
+            solver_settings.tolerance,
+            solver_settings.max_iterations,
+            solver_settings.hierarchy_reuse,
+            solver_settings.hierarchy_worth,
         )
         self.neighbors: NeighborList | None = None
         self._list_origin = np.empty((0, 2))  # positions the neighbour list was built at
@@ -438,6 +443,7 @@ class Solver:
             max_acceleration=self._max_acceleration,
             reordered_at=self._reordered_at,
             ppe_age=self.ppe.age,
+            ppe_aging=self.ppe.aging,
             setup_matrix=self._setup_matrix,
         )
 
@@ -471,7 +477,7 @@ class Solver:
         p.escape_time[:] = state.escape_time
         self.neighbors = None
         self._setup_matrix = state.setup_matrix
-        self.ppe.restore(state.setup_matrix, int(state.ppe_age))
+        self.ppe.restore(state.setup_matrix, int(state.ppe_age), tuple(int(c) for c in state.ppe_aging))
 
     def _reorder(self) -> None:
         """Renumber the fluid rows along a space-filling curve, before an AMG setup.

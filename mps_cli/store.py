@@ -45,7 +45,7 @@ after `mps recover`; the others say how a run ended."""
 GROWING = ("frames", "probes", "diagnostics")
 """The groups whose datasets grow with the run, each by rows of its own (frames, samples, steps)."""
 
-RESTART_LAYOUT = 1  # version of the /restart group's layout
+RESTART_LAYOUT = 2  # version of the /restart group's layout (2: the AMG setup rule's two counters)
 RESTART_SLOTS = 2
 ENDED_ATTRIBUTES = ("finished", "wall_seconds", "steps", "escaped")
 """Root attributes written when a run ends; a resumed run drops them until it ends again."""

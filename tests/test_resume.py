@@ -30,8 +30,9 @@ from mps_cli.store import RunWriter, StoreError, open_run, read_restart, summari
 from .conftest import SMALL_TANK
 
 # Sloshing at a coarse spacing; an adaptive step (frames and probe samples cut it), a probe with a
-# time window, samples between frames, and an AMG setup (and a renumbering of the fluid rows) every
-# 7 steps, out of step with the frames: every piece of carried-over state matters here.
+# time window, samples between frames, and an AMG setup (and a renumbering of the fluid rows) at
+# most 7 steps apart, sooner when the setup rule's count of aged iterations reaches 2, out of step
+# with the frames: every piece of carried-over state matters here.
 SLOSHING = """
 title = "resume test: small sloshing tank"
 [tank]
@@ -49,6 +50,7 @@ period = 0.4
 end = 0.16
 [solver]
 hierarchy_reuse = 7
+hierarchy_worth = 2
 [[probes]]
 name = "wall"
 position = [0.2, 0.01]
@@ -329,3 +331,15 @@ def test_an_interrupted_resume_replaces_the_file_with_all_frames(small_run, monk
     assert summary.status == "interrupted"
     assert summary.frames == 6 + 2 and summary.steps == 50 + 25
     assert not resume_path(small_run).exists()
+
+
+def test_a_run_file_of_an_older_restart_layout_is_refused_and_left_as_it_was(small_run):
+    """Layout 1 had no counts of the AMG setup rule: its state cannot be continued exactly, so the
+    resume stops with status 2 and says which version can, and the file is not touched."""
+    with h5py.File(small_run, "r+") as f:
+        f["restart"].attrs["layout"] = 1
+    before = small_run.read_bytes()
+    result = CliRunner().invoke(main, ["run", "--resume", str(small_run), "--end-time", "0.2", "-q"])
+    assert result.exit_code == 2, result.output
+    assert "layout 1" in result.output and "continue it with the mps-cli version that wrote it" in result.output
+    assert small_run.read_bytes() == before
