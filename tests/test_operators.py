@@ -536,77 +536,55 @@ def test_own_smoothed_aggregation_builds_pyamgs_hierarchy(re):
         assert abs(coarse - prolongator.T @ fine @ prolongator).max() <= 1e-12 * abs(coarse).max()
 
 
-class ScriptedSolver:
-    """A PressureSolver whose CG takes the iterations of a script, solve by solve, and whose setup
-    is only counted: the setup rule on its own."""
-
-    def __new__(cls, script, reuse, worth):
-        from mps_cli.ppe import PressureSolver
-
-        class Scripted(PressureSolver):
-            def _setup(self, matrix):
-                self.setups.append(self.solves)
-
-            def _cg(self, matrix, b, x0, b_norm):
-                # The step after a setup restarts the script's aging: iterations grow by one per
-                # `script` solves since the last setup.
-                since = self.solves - self.setups[-1]
-                self.solves += 1
-                return x0, script(since), 0.0
-
-        solver = Scripted(1e-6, 100, reuse, worth)
-        solver.setups, solver.solves = [], 0
-        return solver
-
-
-def test_an_aged_hierarchy_is_set_up_again_once_its_extra_iterations_sum_to_its_worth():
-    """Rent or buy: 5 iterations right after a setup, one more every 4 solves after it. Beyond the
-    first solve's 5, the solves after it take 0, 0, 0, 1, 1, 1, 1, 2, 2, 2 more: they sum to 10 at
-    the 10th, so with worth 10 the 11th solve after a setup sets up again; worth 0 keeps the
-    fixed period, and `reuse` bounds the rule."""
+def scripted_solver(reuse: int, worth: int):
+    """A PressureSolver whose setup is only counted and whose CG takes 5 iterations right after a
+    setup and one more every 4 solves after it: the setup rule on its own. `run(count)` solves
+    `count` times; `setups` lists the solves (numbered from 0) that set up."""
     import scipy.sparse as sp
+
+    from mps_cli.ppe import PressureSolver
 
     matrix = sp.identity(4, format="csr")
     b = np.ones(4)
 
-    def aging(since):
-        return 5 + since // 4
+    class Scripted(PressureSolver):
+        def _setup(self, matrix):
+            self.setups.append(self.solves)
 
-    solver = ScriptedSolver(aging, reuse=100, worth=10)
-    for _ in range(40):
-        solver.solve(matrix, b, b)
-    assert solver.setups == [0, 11, 22, 33]
-    fixed = ScriptedSolver(aging, reuse=9, worth=0)
-    for _ in range(40):
-        fixed.solve(matrix, b, b)
-    assert fixed.setups == [0, 9, 18, 27, 36]
-    bounded = ScriptedSolver(aging, reuse=9, worth=10)
-    for _ in range(40):
-        bounded.solve(matrix, b, b)
-    assert bounded.setups == [0, 9, 18, 27, 36]
+        def _cg(self, matrix, b, x0, b_norm):
+            since = self.solves - self.setups[-1]
+            self.solves += 1
+            return x0, 5 + since // 4, 0.0
+
+        def run(self, count):
+            for _ in range(count):
+                self.solve(matrix, b, b)
+
+    solver = Scripted(1e-6, 100, reuse, worth)
+    solver.setups, solver.solves, solver.matrix = [], 0, matrix
+    return solver
+
+
+def test_an_aged_hierarchy_is_set_up_again_once_its_extra_iterations_sum_to_its_worth():
+    """Rent or buy: beyond the first solve's 5 iterations, the solves after a setup take 0, 0, 0,
+    1, 1, 1, 1, 2, 2, 2 more: they sum to 10 at the 10th, so with worth 10 the 11th solve after a
+    setup sets up again; worth 0 keeps the fixed period, and `reuse` bounds the rule."""
+    for reuse, worth, setups in ((100, 10, [0, 11, 22, 33]), (9, 0, [0, 9, 18, 27, 36]), (9, 10, [0, 9, 18, 27, 36])):
+        solver = scripted_solver(reuse, worth)
+        solver.run(40)
+        assert solver.setups == setups, (reuse, worth)
 
 
 def test_the_setup_rule_goes_on_after_a_restore_as_it_would_have():
     """The counts of `aging`, carried over with the age, give a restored solver the setups of the
     uninterrupted one."""
-    import scipy.sparse as sp
-
-    matrix = sp.identity(4, format="csr")
-    b = np.ones(4)
-
-    def aging(since):
-        return 5 + since // 4
-
-    whole = ScriptedSolver(aging, reuse=100, worth=10)
-    for _ in range(40):
-        whole.solve(matrix, b, b)
-    first = ScriptedSolver(aging, reuse=100, worth=10)
-    for _ in range(14):
-        first.solve(matrix, b, b)
-    second = ScriptedSolver(aging, reuse=100, worth=10)
-    second.restore(matrix, first.age, first.aging)  # a restore sets up from the saved matrix
+    whole = scripted_solver(100, 10)
+    whole.run(40)
+    first = scripted_solver(100, 10)
+    first.run(14)
+    second = scripted_solver(100, 10)
+    second.restore(second.matrix, first.age, first.aging)  # a restore sets up from the saved matrix
     second.setups, second.solves = [11], 14  # ... as of the setup at the 11th solve
-    for _ in range(26):  # (without the counts it would set up at the 16th)
-        second.solve(matrix, b, b)
+    second.run(26)  # (without the counts it would set up at the 16th)
     assert whole.setups == [0, 11, 22, 33]
     assert second.setups == [11, 22, 33]
