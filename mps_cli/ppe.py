@@ -363,7 +363,7 @@ class PressureSolver:
             setup_seconds += self._timed_setup(matrix)
             self._age, self._shape, rebuilt = 0, matrix.shape, True
         x, iterations, residual = self._cg(matrix, b, x0, b_norm)
-        latest = iterations  # those with the hierarchy the next solves keep
+        latest = iterations  # with the hierarchy the next solves keep (after a retry, the retry's)
         if residual > self.tolerance and not rebuilt:
             setup_seconds += self._timed_setup(matrix)
             self._age, rebuilt = 0, True
