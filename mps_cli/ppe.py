@@ -36,6 +36,7 @@ import scipy.sparse.linalg as spla
 from numba import prange
 from threadpoolctl import threadpool_limits
 
+from mps_cli import amg
 from mps_cli.jit import compiled
 from mps_cli.operators import pair_weights
 
@@ -415,7 +416,7 @@ class PyamgCG(PressureSolver):
 
 class MultilevelCG(PressureSolver):
     """CG and an AMG V-cycle in Numba, on a smoothed-aggregation hierarchy (`smoothed_aggregation`,
-    pyamg's method with pyamg's strength and aggregation kernels).
+    pyamg's method, set up by the Numba kernels of `mps_cli.amg`).
 
     Preconditioner z = M r, V(1,1): on each level down, a forward Gauss-Seidel sweep from zero and
     the restriction of its residual; on the coarsest level (at most `max_coarse` unknowns) a dense
@@ -435,10 +436,11 @@ class MultilevelCG(PressureSolver):
     def _setup(self, matrix: sp.csr_matrix) -> None:
         # A matrix already below max_coarse still gets one coarse level, so the V-cycle has one.
         coarsest = max(1, min(self.max_coarse, matrix.shape[0] // 2))
-        matrices, prolongators = smoothed_aggregation(matrix.sorted_indices(), max_levels=12, max_coarse=coarsest)
+        matrices, prolongators, restrictions = smoothed_aggregation(
+            matrix.sorted_indices(), max_levels=12, max_coarse=coarsest
+        )
         sizes = [a.shape[0] for a in matrices]
         middle = matrices[1:-1]
-        restrictions = [P.T.tocsr().sorted_indices() for P in prolongators]
         vec = np.cumsum([0, *sizes[1:]]).astype(np.int64)  # coarse level c: [vec[c-1], vec[c])
         a_rows, a_ptr, a_col, a_val = _stack(middle)
         a_diag = np.zeros(vec[-1], np.uint64)  # each middle row's diagonal entry, in the shared arrays
@@ -540,7 +542,7 @@ def relaxed_candidates(matrix: sp.csr_matrix, candidate: np.ndarray, sweeps: int
 
 def smoothed_aggregation(
     matrix: sp.csr_matrix, max_levels: int, max_coarse: int
-) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix]]:
+) -> tuple[list[sp.csr_matrix], list[sp.csr_matrix], list[sp.csr_matrix]]:
     """The levels of a smoothed-aggregation hierarchy (Vanek, Mandel & Brezina 1996), as pyamg's
     `smoothed_aggregation_solver` builds them with the near-null space B = 1 and `STRENGTH`:
 
@@ -549,34 +551,40 @@ def smoothed_aggregation(
     P = (I - omega / rho(D^-1 A_l) D^-1 A_l) T with omega = 4/3, A_(l+1) = P^T A_l P,
 
     until a level has at most `max_coarse` rows or `max_levels` levels exist. Returns the level
-    matrices (the finest first) and the prolongators. Before each fit B is relaxed as pyamg
-    relaxes it (`relaxed_candidates`). pyamg's own setup spent 40 % of its time estimating rho
-    with a restarted Arnoldi process of full orthogonalisation from a random vector;
-    `spectral_radius_estimate` uses the matrix's symmetry instead, and there is no Python
-    between the levels' kernels but this loop: the setup takes 1.2-2.1 times less CPU time on
-    the eleven saved systems of the README's study, for the same CG iterations on each.
+    matrices (the finest first), the prolongators and the restrictions P^T. Before each fit B is
+    relaxed as pyamg relaxes it (`relaxed_candidates`). pyamg's own setup spent 40 % of its time
+    estimating rho with a restarted Arnoldi process of full orthogonalisation from a random
+    vector; `spectral_radius_estimate` uses the matrix's symmetry instead. The aggregation, the
+    fit, P and the Galerkin product are the Numba kernels of `mps_cli.amg`, which give the
+    hierarchy that pyamg's kernels and scipy's products gave before, bit for bit (a test holds
+    them to it), in less time: a setup of case 1's developed flow 10.8 -> 6.4 ms on one thread.
     """
-    matrices, prolongators = [matrix], []
-    candidates = np.ones((matrix.shape[0], 1))
+    matrices, prolongators, restrictions = [matrix], [], []
+    candidate = np.ones(matrix.shape[0])
     while len(matrices) < max_levels and matrices[-1].shape[0] > max_coarse:
         a = matrices[-1]
-        strong = pyamg.strength.symmetric_strength_of_connection(a, **STRENGTH[1])
-        aggregates, _ = pyamg.aggregation.standard_aggregation(strong)
-        if aggregates.shape[1] == 0 or aggregates.shape[1] >= a.shape[0]:
+        fine = _unsigned_csr(a)
+        label, count = amg.aggregate(*fine, STRENGTH[1]["theta"])
+        if count == 0 or count >= a.shape[0]:
             break  # nothing left to coarsen
-        candidates = relaxed_candidates(a, candidates[:, 0])
-        tentative, candidates = pyamg.aggregation.fit_candidates(aggregates, candidates)
-        tentative = sp.csr_matrix(tentative)
-        diagonal_inverse = 1.0 / a.diagonal()
-        rho = spectral_radius_estimate(a, diagonal_inverse)
-        smoothing = sp.diags(PROLONGATION_OMEGA / rho * diagonal_inverse) @ a
-        prolongator = (tentative - smoothing @ tentative).tocsr()
-        prolongator.sort_indices()
-        coarse = (prolongator.T @ (a @ prolongator)).tocsr()
-        coarse.sort_indices()
-        matrices.append(coarse)
-        prolongators.append(prolongator)
-    return matrices, prolongators
+        candidate = relaxed_candidates(a, candidate)[:, 0]
+        t, candidate = amg.fit_tentative(label, count, candidate)
+        rho = spectral_radius_estimate(a, 1.0 / a.diagonal())
+        unsorted = amg.smoothed_prolongator(*fine, label, t, count, PROLONGATION_OMEGA / rho)
+        restriction = amg.transpose(*unsorted, count)  # P^T, each row's columns in order
+        prolongator = amg.transpose(*restriction, a.shape[0])  # and so P's too
+        coarse = amg.product(restriction, amg.product(fine, prolongator, count), count)
+        coarse = amg.drop_zeros(*amg.transpose(*amg.transpose(*coarse, count), count))
+        matrices.append(_csr(coarse, (count, count)))
+        prolongators.append(_csr(prolongator, (a.shape[0], count)))
+        restrictions.append(_csr(restriction, (count, a.shape[0])))
+    return matrices, prolongators, restrictions
+
+
+def _csr(triple: tuple[np.ndarray, np.ndarray, np.ndarray], shape: tuple[int, int]) -> sp.csr_matrix:
+    """A scipy CSR matrix of a kernel's unsigned (indptr, columns, values), columns in order."""
+    indptr, columns, values = triple
+    return sp.csr_matrix((values, columns.view(np.int32), indptr.view(np.int64)), shape=shape, copy=False)
 
 
 def _stack(matrices: list[sp.csr_matrix]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -502,7 +502,7 @@ def test_spectral_radius_estimate_approaches_the_largest_eigenvalue_from_below(r
     from mps_cli import ppe
 
     matrix = jittered_lattice_matrix(re)
-    matrices, _ = ppe.smoothed_aggregation(matrix, max_levels=2, max_coarse=100)
+    matrices, _, _ = ppe.smoothed_aggregation(matrix, max_levels=2, max_coarse=100)
     for a in matrices:
         diagonal_inverse = 1.0 / a.diagonal()
         exact = np.linalg.eigvals((sp.diags(diagonal_inverse) @ a).toarray()).real.max()
@@ -521,7 +521,7 @@ def test_own_smoothed_aggregation_builds_pyamgs_hierarchy(re):
     from mps_cli import ppe
 
     matrix = jittered_lattice_matrix(re)
-    matrices, prolongators = ppe.smoothed_aggregation(matrix, max_levels=12, max_coarse=100)
+    matrices, prolongators, restrictions = ppe.smoothed_aggregation(matrix, max_levels=12, max_coarse=100)
     np.random.seed(ppe.SETUP_SEED)
     reference = pyamg.smoothed_aggregation_solver(
         matrix, symmetry="symmetric", strength=ppe.STRENGTH, max_levels=12, max_coarse=100
@@ -534,6 +534,71 @@ def test_own_smoothed_aggregation_builds_pyamgs_hierarchy(re):
     for fine, coarse, prolongator in zip(matrices[:-1], matrices[1:], prolongators, strict=True):
         assert abs(coarse - coarse.T).max() <= 1e-12 * abs(coarse).max()
         assert abs(coarse - prolongator.T @ fine @ prolongator).max() <= 1e-12 * abs(coarse).max()
+
+
+@pytest.mark.parametrize("re", [2.1, 4.0])
+def test_setup_kernels_give_the_hierarchy_of_pyamgs_kernels_and_scipys_products_bit_for_bit(re):
+    """Each level as the setup built it with pyamg's strength, aggregation and fit and scipy's
+    sparse products (the formulas of `smoothed_aggregation`'s docstring, written out here): the
+    same aggregates, and P, P^T and the coarse matrix equal to the last bit, pattern and values."""
+    import pyamg
+    import scipy.sparse as sp
+
+    from mps_cli import ppe
+
+    matrix = jittered_lattice_matrix(re)
+    matrices, prolongators, restrictions = ppe.smoothed_aggregation(matrix, max_levels=12, max_coarse=100)
+    candidate = np.ones((matrix.shape[0], 1))
+    for a, coarse, p, r in zip(matrices[:-1], matrices[1:], prolongators, restrictions, strict=True):
+        strong = pyamg.strength.symmetric_strength_of_connection(a, **ppe.STRENGTH[1])
+        aggregates, _ = pyamg.aggregation.standard_aggregation(strong)
+        assert aggregates.shape[1] == coarse.shape[0]
+        candidate = ppe.relaxed_candidates(a, candidate[:, 0])
+        tentative, candidate = pyamg.aggregation.fit_candidates(aggregates, candidate)
+        diagonal_inverse = 1.0 / a.diagonal()
+        rho = ppe.spectral_radius_estimate(a, diagonal_inverse)
+        smoothing = sp.diags(ppe.PROLONGATION_OMEGA / rho * diagonal_inverse) @ a
+        p_ref = (sp.csr_matrix(tentative) - smoothing @ sp.csr_matrix(tentative)).tocsr()
+        p_ref.sort_indices()
+        coarse_ref = (p_ref.T @ (a @ p_ref)).tocsr()
+        coarse_ref.sort_indices()
+        for ours, theirs in ((p, p_ref), (r, p_ref.T.tocsr().sorted_indices()), (coarse, coarse_ref)):
+            assert ours.shape == theirs.shape
+            assert np.array_equal(ours.indptr, theirs.indptr)
+            assert np.array_equal(ours.indices, theirs.indices)
+            assert np.array_equal(ours.data, theirs.data)
+
+
+def test_aggregates_leave_out_rows_without_strong_neighbours_as_pyamg_does():
+    """Dirichlet rows (the diagonal alone) and a row whose couplings are all weak join no
+    aggregate (label -1); the labels equal pyamg's on a small graph where all three passes act."""
+    import pyamg
+    import scipy.sparse as sp
+
+    from mps_cli import amg, ppe
+
+    rng = np.random.default_rng(5)
+    n = 60
+    dense = np.zeros((n, n))
+    for i in range(n):  # a ring with chords: passes 2 and 3 both find nodes left over
+        for j in (i + 1, i + 7):
+            dense[i, j % n] = dense[j % n, i] = -rng.uniform(0.5, 1.5)
+    dense[3, :] = dense[:, 3] = 0.0  # a Dirichlet row: the diagonal alone
+    dense[10, :] *= 1e-4  # all of row 10's couplings weak against its diagonal
+    dense[:, 10] *= 1e-4
+    np.fill_diagonal(dense, 0.0)
+    np.fill_diagonal(dense, -dense.sum(axis=1) + 1.0)
+    a = sp.csr_matrix(dense)
+    label, count = amg.aggregate(*ppe._unsigned_csr(a), ppe.STRENGTH[1]["theta"])
+    reference, _ = pyamg.aggregation.standard_aggregation(
+        pyamg.strength.symmetric_strength_of_connection(a, **ppe.STRENGTH[1])
+    )
+    expected = np.full(n, -1)
+    rows, columns = reference.nonzero()
+    expected[rows] = columns
+    assert count == reference.shape[1]
+    assert np.array_equal(label, expected)
+    assert label[3] == -1 and label[10] == -1
 
 
 def scripted_solver(reuse: int, worth: int):
