@@ -39,7 +39,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from mps_cli.case import case_to_toml, load_case
+from mps_cli.case import CaseError, case_to_toml, load_case
 from mps_cli.geometry import particle_counts
 from mps_cli.probes import ProbeRecorder
 from mps_cli.run import diagnostics_row, frame_state, make_solver
@@ -66,10 +66,16 @@ def main() -> None:
         scaling(args)
         return
 
-    case = load_case(args.case, args.overrides)
+    try:
+        case = load_case(args.case, args.overrides)
+    except CaseError as error:  # a wrong key or value: its one sentence, exit status 2 as `mps run`
+        parser.exit(2, f"bench.py: {error}\n")
     solver = make_solver(case)
     if args.start_run is not None:
-        start_from_frame(solver, args.start_run, args.at)
+        try:
+            start_from_frame(solver, args.start_run, args.at)
+        except ValueError as error:
+            parser.exit(2, f"bench.py: {error}\n")
     particles = solver.particles
     recorder = ProbeRecorder(case, solver.n_fluid, solver.n_active)
     counts = particle_counts(particles)
@@ -161,7 +167,7 @@ def start_from_frame(solver: Solver, path: Path, at: float) -> None:
         k = int(np.argmin(np.abs(times - at)))
         missing = [name for name in ("position", "velocity", "pressure") if f"frames/{name}" not in f]
         if missing or f["frames/position"].shape[1] != solver.particles.count:
-            raise SystemExit(f"--from {path}: not a run of this case with positions, velocities and pressures")
+            raise ValueError(f"--from {path} is not a run of this case with positions, velocities and pressures.")
         state = {name: f[f"frames/{name}"][k] for name in ("position", "velocity", "pressure")}
     p, nf = solver.particles, solver.n_fluid
     for name in ("position", "velocity", "pressure"):

@@ -86,3 +86,21 @@ def test_keys_lists_every_section():
     assert result.exit_code == 0
     for key in ("tank.length", "method.gamma", "solver.tolerance", "probes[].radius", "output.fields"):
         assert key in result.output
+
+
+def test_the_benchmark_script_answers_bad_input_with_one_sentence_and_exit_2():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    bench = Path(__file__).resolve().parent.parent / "scripts" / "bench.py"
+    result = subprocess.run(
+        [sys.executable, str(bench), "--set", "method.preset=default", "--steps", "1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert result.returncode == 2
+    assert "method.preset = 'default' is not allowed" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert result.stderr.count("\n") == 1
