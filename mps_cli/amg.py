@@ -122,14 +122,14 @@ def fit_tentative(label, count, candidate):
 
 
 @compiled(parallel=True)
-def _smooth_rows(indptr, columns, values, label, t, count, weight, fill, out_columns, out_values, blocks):
+def _smooth_rows(indptr, columns, values, label, t, count, weight, fill, out_columns, out_values, tasks):
     """Row i of P = T - weight D^-1 A T, written from indptr[i] (a row of P has at most as many
     entries as the row of A): the sum over the row's entries in decreasing column order, as the
     scaled matrix that scipy forms first stores them. Exact zeros are dropped."""
-    for task in prange(blocks.shape[0] - 1):
+    for task in prange(tasks.shape[0] - 1):
         acc = np.zeros(count)
         seen = np.full(count, -1, np.int64)
-        for i in range(blocks[task], blocks[task + 1]):
+        for i in range(tasks[task], tasks[task + 1]):
             start = OFFSET(indptr[i])
             end = OFFSET(indptr[i + 1])
             n_cols = ZERO
