@@ -565,7 +565,11 @@ def smoothed_aggregation(
         a = matrices[-1]
         fine = _unsigned_csr(a)
         label, count = amg.aggregate(*fine, STRENGTH[1]["theta"])
-        if count == 0 or count >= a.shape[0]:
+        # No strong coupling anywhere (every row Dirichlet): one coarse unknown that no row reaches,
+        # as pyamg's aggregation answers, so the V-cycle keeps a coarse level of one, not a dense
+        # inverse of the whole matrix.
+        count = max(count, 1)
+        if count >= a.shape[0]:
             break  # nothing left to coarsen
         candidate = relaxed_candidates(a, candidate)[:, 0]
         t, candidate = amg.fit_tentative(label, count, candidate)

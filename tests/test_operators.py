@@ -601,6 +601,21 @@ def test_aggregates_leave_out_rows_without_strong_neighbours_as_pyamg_does():
     assert label[3] == -1 and label[10] == -1
 
 
+def test_a_system_without_strong_couplings_keeps_a_coarse_level_of_one():
+    """Every row Dirichlet (a splash with nothing but surface): no aggregate, and the hierarchy
+    gets one coarse unknown that no row reaches, as pyamg's aggregation gives, rather than a
+    dense inverse of the whole matrix; the solve is exact in one iteration."""
+    import scipy.sparse as sp
+
+    from mps_cli import ppe
+
+    n = 3000
+    solver = ppe.SOLVERS["numba"](1e-8, 50)
+    x, stats = solver.solve(sp.identity(n, format="csr") * 3.0, np.ones(n), np.zeros(n))
+    assert solver.levels == [n, 1]
+    assert stats.iterations == 1 and np.allclose(x, 1.0 / 3.0, rtol=1e-12)
+
+
 def scripted_solver(reuse: int, worth: int):
     """A PressureSolver whose setup is only counted and whose CG takes 5 iterations right after a
     setup and one more every 4 solves after it: the setup rule on its own. `run(count)` solves
