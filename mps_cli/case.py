@@ -344,7 +344,10 @@ class Solver:
     )
     # About what a setup costs in CG iterations on one thread, measured (docs/speed/history.md,
     # 2026-12-23 evening): 33-36 in case 1 at 3 mm, 30 at 1 mm; on two threads an iteration is
-    # cheaper and a setup is not (it runs on one core), so 40 lies between.
+    # cheaper and a setup is not (it runs on one core), so 40 lies between. The setup's own
+    # kernels (2026-12-23 night) brought a setup to 19-20 iterations on one thread and 29 on two,
+    # but a worth of 25 cost the same (2-4 % fewer iterations for 30 % more setups, within 1 %,
+    # and ten jittered runs of case 1 alike): the cost is flat here, and 40 stays.
     hierarchy_worth: int = _key(
         40,
         "",
