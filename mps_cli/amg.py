@@ -26,10 +26,8 @@ import numpy as np
 from numba import prange
 
 from mps_cli.jit import compiled
+from mps_cli.neighbors import INDEX, OFFSET  # unsigned: Numba drops its negative-index test
 
-# Unsigned row offsets and columns, as in neighbors.py: Numba drops its negative-index test.
-OFFSET = np.uint64
-INDEX = np.uint32
 ZERO = OFFSET(0)  # unsigned counters: uint64 + int64 is a float in Numba
 ONE = OFFSET(1)
 ROWS_PER_TASK = 512  # rows of a product per parallel task: each task keeps its own marker arrays
