@@ -55,21 +55,25 @@ def _ramp(t: float, ramp: float) -> tuple[float, float, float]:
     return 0.5 * (1.0 - math.cos(phase)), 0.5 * rate * math.sin(phase), 0.5 * rate * rate * math.cos(phase)
 
 
-def ramped_sine(amplitude: float, period: float, phase: float, ramp: float, t: float) -> np.ndarray:
+def ramped_sine(amplitude: float, period: float, phase: float, ramp: float, t: float) -> tuple[float, float, float]:
     """X = A s(t) sin(omega t + phase) and its first two time derivatives (phase in radians)."""
     omega = 2.0 * math.pi / period
     s, ds, d2s = _ramp(t, ramp)
     sine, cosine = math.sin(omega * t + phase), math.cos(omega * t + phase)
-    return amplitude * np.array(
-        [s * sine, ds * sine + s * omega * cosine, d2s * sine + 2.0 * ds * omega * cosine - s * omega * omega * sine]
+    return (
+        amplitude * (s * sine),
+        amplitude * (ds * sine + s * omega * cosine),
+        amplitude * (d2s * sine + 2.0 * ds * omega * cosine - s * omega * omega * sine),
     )
 
 
 _AXIS = {"sway": 0, "heave": 1, "roll": 2}
 
 
+@lru_cache(maxsize=16)
 def _components(motion: Motion) -> list[tuple[str, float, float, float, float]]:
-    """(kind, amplitude in m or rad, period, phase in rad, ramp) of each sine of the motion."""
+    """(kind, amplitude in m or rad, period, phase in rad, ramp) of each sine of the motion (the
+    same list for every step, so kept: a motion is frozen). Callers must not change it."""
     if motion.kind in _AXIS:
         parts = [(motion.kind, motion.amplitude, motion.period, motion.phase, motion.ramp)]
     elif motion.kind == "combined":
@@ -102,16 +106,25 @@ def _spline_of(table: MotionTable) -> CubicSpline:
 def excitation(case: Case, t: float) -> np.ndarray:
     """The displacement (3, 3) of the rotation centre at time t: rows x [m], y [m], angle [rad];
     columns value, first and second time derivative. Sines of one degree of freedom add up."""
-    motion = case.motion
-    out = np.zeros((3, 3))
+    return np.array(_excitation_rows(case.motion, t), dtype=np.float64)
+
+
+def _excitation_rows(motion: Motion, t: float) -> list[list[float]] | np.ndarray:
+    """`excitation` as rows of floats for the sines (a step's tank pose in a few microseconds; an
+    array of 3 x 3 and a NumPy product per sine cost 30-70 us in the time loop), the spline's
+    array for a motion file."""
     if motion.kind == "file":
+        out = np.zeros((3, 3))
         spline = table_spline(motion)
         for order in range(3):
             out[:, order] = spline(t, order)
         return out
+    rows = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
     for kind, amplitude, period, phase, ramp in _components(motion):
-        out[_AXIS[kind]] += ramped_sine(amplitude, period, phase, ramp, t)
-    return out
+        row = rows[_AXIS[kind]]
+        for order, value in enumerate(ramped_sine(amplitude, period, phase, ramp, t)):
+            row[order] += value
+    return rows
 
 
 def tank_state(case: Case, t: float) -> TankState:
@@ -124,7 +137,7 @@ def tank_state(case: Case, t: float) -> TankState:
     """
     if case.motion.kind == "none":
         return TankState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    (x, vx, ax), (y, vy, ay), (angle, omega, alpha) = excitation(case, t)
+    (x, vx, ax), (y, vy, ay), (angle, omega, alpha) = _excitation_rows(case.motion, t)
     cx, cy = case.roll_center
     cos_a, sin_a = math.cos(angle), math.sin(angle)
     dx = -(cos_a * cx - sin_a * cy)

@@ -24,6 +24,7 @@ class NeighborList:
     offsets: np.ndarray  # (rows + 1,) uint64
     indices: np.ndarray  # (offsets[-1],) uint32
     radius: float
+    longest: int = -1  # entries of the longest row (-1: not known, counted when asked)
 
     @property
     def rows(self) -> int:
@@ -31,7 +32,7 @@ class NeighborList:
 
     def next_capacity(self) -> int:
         """Row slots for the next search: the longest row now, with room for a quarter more."""
-        longest = int(np.diff(self.offsets).max(initial=0))
+        longest = self.longest if self.longest >= 0 else int(np.diff(self.offsets).max(initial=0))
         return max(ROW_CAPACITY, longest + longest // 4 + 4)
 
 
@@ -116,30 +117,35 @@ def _fill_rows(position, rows, radius, reach, cell_start, ordered, cell_of, ncx,
 
 
 @compiled(parallel=True)
-def _compact(source, row_start, offsets, indices):
-    """Compressed rows from rows stored with gaps: row i's offsets[i+1] - offsets[i] entries are
-    read from source[row_start[i]:] and written to indices[offsets[i]:]."""
-    for i in prange(offsets.shape[0] - 1):
-        read = row_start[i]
+def _compacted(source, row_start, stride, counts):
+    """Compressed rows (offsets, indices, longest row) from rows stored with gaps: row i's counts[i]
+    entries are read from source[row_start[i]:], or from source[i * stride:] when `stride` > 0,
+    and written to indices[offsets[i]:]. One call for the prefix sum, the allocation and the copy
+    (as NumPy lines they cost 50 us a list in the time loop, where their Python runs cold)."""
+    rows = counts.shape[0]
+    offsets = np.zeros(rows + 1, OFFSET)
+    longest = 0
+    for i in range(rows):
+        offsets[i + 1] = offsets[i] + OFFSET(counts[i])
+        longest = max(longest, np.int64(counts[i]))
+    indices = np.empty(offsets[rows], INDEX)
+    for i in prange(rows):
+        read = OFFSET(i) * OFFSET(stride) if stride > 0 else OFFSET(row_start[i])
         for k in range(offsets[i], offsets[i + 1]):
             indices[k] = source[read]
             read += OFFSET(1)
-
-
-def _neighbor_list(source: np.ndarray, row_start: np.ndarray, counts: np.ndarray, radius: float) -> NeighborList:
-    """The list whose row i holds the counts[i] entries of `source` from row_start[i]."""
-    offsets = np.zeros(len(counts) + 1, OFFSET)
-    np.cumsum(counts, out=offsets[1:])
-    indices = np.empty(int(offsets[-1]), INDEX)
-    _compact(source, row_start, offsets, indices)
-    return NeighborList(offsets, indices, radius)
+    return offsets, indices, longest
 
 
 @compiled(parallel=True)
-def _keep_within(position, offsets, indices, radius, kept, counts):
-    """Per row, the neighbours still within `radius`, written from the row's start in `kept`."""
+def _keep_within(position, offsets, indices, radius):
+    """The compressed rows (offsets, indices, longest row) of the neighbours of each row of
+    (offsets, indices) still within `radius`, in their order."""
     r2 = radius * radius
-    for i in prange(offsets.shape[0] - 1):
+    rows = offsets.shape[0] - 1
+    kept = np.empty_like(indices)
+    counts = np.zeros(rows, OFFSET)
+    for i in prange(rows):
         xi = position[i, 0]
         yi = position[i, 1]
         fill = offsets[i]
@@ -150,16 +156,15 @@ def _keep_within(position, offsets, indices, radius, kept, counts):
             kept[fill] = j
             fill += OFFSET(dx * dx + dy * dy < r2)
         counts[i] = fill - offsets[i]
+    return _compacted(kept, offsets, 0, counts)
 
 
 def neighbors_within(nl: NeighborList, position: np.ndarray, radius: float) -> NeighborList:
     """The pairs of `nl` closer than `radius` at `position`: a shorter list for the sums whose kernel
     radius is below the list's (the list's skin covers the move within a step; at the moved
     positions a pair beyond r_e adds nothing to any sum). Rows keep their order."""
-    kept = np.empty_like(nl.indices)
-    counts = np.zeros(nl.rows, OFFSET)
-    _keep_within(position, nl.offsets, nl.indices, radius, kept, counts)
-    return _neighbor_list(kept, nl.offsets, counts, radius)
+    offsets, indices, longest = _keep_within(position, nl.offsets, nl.indices, radius)
+    return NeighborList(offsets, indices, radius, int(longest))
 
 
 @compiled()
@@ -209,7 +214,8 @@ def find_neighbors(
         if most < capacity:
             break
         capacity = 2 * most  # crowded rows (a splash squeezed against a wall): once more, with room
-    return _neighbor_list(slots, np.arange(rows, dtype=OFFSET) * OFFSET(capacity), counts, radius)
+    offsets, indices, longest = _compacted(slots, counts, capacity, counts)  # rows at i * capacity (counts: unread)
+    return NeighborList(offsets, indices, radius, int(longest))
 
 
 def brute_force_neighbors(position: np.ndarray, rows: int, radius: float) -> list[set[int]]:

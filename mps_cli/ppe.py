@@ -234,6 +234,36 @@ def compressibility_kappa(sound_speed: float, n0_laplacian: float, lam: float, d
     return n0_laplacian * lam / (2.0 * DIM * sound_speed**2 * dt**2)
 
 
+class CsrMatrix:
+    """A sparse matrix as its CSR arrays (indptr, indices, data) and shape, as `assemble_csr` writes
+    them: what the CG kernels and the AMG setup read, without a scipy matrix around them.
+
+    The time loop assembles a matrix every step but needs scipy's only at an AMG setup: a
+    `scipy.sparse.csr_matrix` checks its format when made (20 us in a loop, 120 us in the step,
+    where its Python runs cold after the step's kernels: 2 % of a step of case 1). `tocsr` makes
+    one when wanted (scipy's matrices have `tocsr` too, so either kind serves the solvers).
+    """
+
+    __slots__ = ("indptr", "indices", "data", "shape")
+
+    def __init__(self, indptr: np.ndarray, indices: np.ndarray, data: np.ndarray, shape: tuple[int, int]):
+        self.indptr = indptr
+        self.indices = indices
+        self.data = data
+        self.shape = shape
+
+    @property
+    def nnz(self) -> int:
+        return int(self.indptr[-1])
+
+    def tocsr(self) -> sp.csr_matrix:
+        """The same arrays as a scipy CSR matrix (not copied)."""
+        return sp.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape, copy=False)
+
+
+Matrix = CsrMatrix | sp.csr_matrix  # what the solvers take: either serves (`CsrMatrix`)
+
+
 def build_matrix(
     position: np.ndarray,
     offsets: np.ndarray,
@@ -248,9 +278,10 @@ def build_matrix(
     ghosts: bool = False,
     closure: bool = False,
     pair_w_r2: np.ndarray | None = None,
-) -> sp.csr_matrix:
-    """The SPD pressure matrix as a scipy CSR matrix, each row split at its diagonal (`assemble_csr`).
-    `pair_w_r2`: the list's weights w / r^2 at `re` if already summed (see `pair_weights`)."""
+) -> CsrMatrix:
+    """The SPD pressure matrix, each row split at its diagonal (`assemble_csr`); `.tocsr()` gives
+    it as a scipy matrix. `pair_w_r2`: the list's weights w / r^2 at `re` if already summed (see
+    `pair_weights`)."""
     if dry is None:
         dry = np.zeros(position.shape[0], np.bool_)
     if pair_w_r2 is None:
@@ -258,7 +289,7 @@ def build_matrix(
     indptr, columns, values = assemble_csr(
         position, offsets, indices, m, dirichlet, pair_w_r2, kappa, dirichlet_scale, dry, ghosts, closure
     )
-    return sp.csr_matrix((values, columns, indptr), shape=(m, m), copy=False)
+    return CsrMatrix(indptr, columns, values, (m, m))
 
 
 def single_blas_thread() -> None:
@@ -312,10 +343,10 @@ class PressureSolver:
         """The next solve sets up a new hierarchy (so the unknowns may be renumbered before it)."""
         return self._age >= self.reuse or (self.worth > 0 and self._aged_iterations >= self.worth)
 
-    def _setup(self, matrix: sp.csr_matrix) -> None:
+    def _setup(self, matrix: Matrix) -> None:
         raise NotImplementedError
 
-    def _fresh_hierarchy(self, matrix: sp.csr_matrix) -> None:
+    def _fresh_hierarchy(self, matrix: Matrix) -> None:
         """`_setup` with numpy's global generator seeded, then put back as it was.
 
         pyamg estimates the spectral radius of D^-1 A for its prolongation smoother from a random
@@ -341,7 +372,7 @@ class PressureSolver:
         those the later solves took beyond it, summed."""
         return self._first_iterations, self._aged_iterations
 
-    def restore(self, matrix: sp.csr_matrix | None, age: int, aging: tuple[int, int] = (0, 0)) -> None:
+    def restore(self, matrix: Matrix | None, age: int, aging: tuple[int, int] = (0, 0)) -> None:
         """Continue a saved run: the hierarchy set up again from `matrix`, the one of the last
         setup, `age` solves ago (None: the run had no setup yet), with the setup rule's counts
         (`aging`)."""
@@ -352,10 +383,10 @@ class PressureSolver:
         self._fresh_hierarchy(matrix)
         self._age, self._shape = age, matrix.shape
 
-    def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
+    def _cg(self, matrix: Matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
         raise NotImplementedError
 
-    def solve(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, SolveStats]:
+    def solve(self, matrix: Matrix, b: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, SolveStats]:
         b_norm = float(np.linalg.norm(b))
         if b_norm == 0.0:
             return np.zeros_like(b), SolveStats(0, 0.0, True, False)
@@ -378,7 +409,7 @@ class PressureSolver:
         converged = bool(residual <= self.tolerance and np.all(np.isfinite(x)))
         return x, SolveStats(iterations, residual, converged, rebuilt, setup_seconds)
 
-    def _timed_setup(self, matrix: sp.csr_matrix) -> float:
+    def _timed_setup(self, matrix: Matrix) -> float:
         """`_fresh_hierarchy`; returns its wall time (s)."""
         start = time.perf_counter()
         self._fresh_hierarchy(matrix)
@@ -388,18 +419,19 @@ class PressureSolver:
 class PyamgCG(PressureSolver):
     """scipy's CG with pyamg's own V-cycle as preconditioner (the reference implementation)."""
 
-    def _setup(self, matrix: sp.csr_matrix) -> None:
+    def _setup(self, matrix: Matrix) -> None:
         hierarchy = pyamg.smoothed_aggregation_solver(
-            matrix.sorted_indices(), symmetry="symmetric", strength=STRENGTH, max_coarse=200
+            matrix.tocsr().sorted_indices(), symmetry="symmetric", strength=STRENGTH, max_coarse=200
         )
         self._preconditioner = hierarchy.aspreconditioner(cycle="V")
 
-    def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
+    def _cg(self, matrix: Matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
         count = [0]
 
         def tick(_: np.ndarray) -> None:
             count[0] += 1
 
+        matrix = matrix.tocsr()
         x, _info = spla.cg(
             matrix,
             b,
@@ -433,11 +465,11 @@ class MultilevelCG(PressureSolver):
 
     max_coarse = 300  # unknowns of the coarsest level, solved densely (BLAS, 0.01 ms at 300)
 
-    def _setup(self, matrix: sp.csr_matrix) -> None:
+    def _setup(self, matrix: Matrix) -> None:
         # A matrix already below max_coarse still gets one coarse level, so the V-cycle has one.
         coarsest = max(1, min(self.max_coarse, matrix.shape[0] // 2))
         matrices, prolongators, restrictions = smoothed_aggregation(
-            matrix.sorted_indices(), max_levels=12, max_coarse=coarsest
+            matrix.tocsr().sorted_indices(), max_levels=12, max_coarse=coarsest
         )
         sizes = [a.shape[0] for a in matrices]
         middle = matrices[1:-1]
@@ -457,14 +489,14 @@ class MultilevelCG(PressureSolver):
         total = int(self._transfer[-1][-1])
         return np.empty(total), np.empty(total), np.empty(total)
 
-    def _cg(self, matrix: sp.csr_matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
+    def _cg(self, matrix: Matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
         x, iterations, residual = multilevel_pcg(
             *_unsigned_csr(matrix), self._blocks, self._coarse, self._transfer,
-            self._coarse_inverse, *self._scratch(), b, x0.astype(np.float64), self.tolerance, self.max_iterations,
+            self._coarse_inverse, *self._scratch(), b, np.asarray(x0, np.float64), self.tolerance, self.max_iterations,
         )  # fmt: skip
         return x, int(iterations), float(residual) / b_norm
 
-    def precondition(self, matrix: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
+    def precondition(self, matrix: Matrix, r: np.ndarray) -> np.ndarray:
         """z = M r with the current hierarchy (for tests and studies; the solve calls the kernel)."""
         z = np.empty(r.shape[0])
         indptr, columns, values = _unsigned_csr(matrix)
@@ -626,7 +658,7 @@ SOLVERS = {"numba": MultilevelCG, "scipy": PyamgCG}
 OFFSET_ONE = np.uint64(1)  # steps along unsigned row offsets (uint64 + int64 would be a float)
 
 
-def _unsigned_csr(matrix: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _unsigned_csr(matrix: Matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(indptr, columns, values) with unsigned index arrays, viewed where they are 32-bit already:
     Numba drops its negative-index test on unsigned indices, and the loops below run 2-3x faster
     (see neighbors.py)."""

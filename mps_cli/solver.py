@@ -25,7 +25,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 from numba import prange
 
 from mps_cli import motion
@@ -49,6 +48,7 @@ from mps_cli.operators import (
 from mps_cli.particles import DUMMY, FLUID, WALL, Particles
 from mps_cli.ppe import (
     SOLVERS,
+    Matrix,
     PressureSolver,
     build_matrix,
     compressibility_kappa,
@@ -58,6 +58,7 @@ from mps_cli.ppe import (
 from mps_cli.updates import (
     add_velocity_change,
     advance_explicit,
+    dry_boundary,
     dummy_pressures,
     fastest_speeds,
     interior_volume,
@@ -65,7 +66,9 @@ from mps_cli.updates import (
     largest_force,
     outside_box,
     place_rigid,
+    predict_walls,
     survey_fluid,
+    wall_gradient,
 )
 
 if TYPE_CHECKING:
@@ -271,7 +274,7 @@ class SolverState:
     reordered_at: int  # the step of the last renumbering of the fluid rows
     ppe_age: int  # solves since the last AMG setup
     ppe_aging: tuple[int, int]  # the setup rule's counts (PressureSolver.aging)
-    setup_matrix: sp.csr_matrix | None  # the PPE matrix of that setup (None: none yet)
+    setup_matrix: Matrix | None  # the PPE matrix of that setup (None: none yet)
 
 
 @dataclass(frozen=True)
@@ -395,7 +398,7 @@ class Solver:
         self._max_acceleration = case.fluid.gravity  # m/s^2, fluid particles, the last step's
         self._blowup = max(BLOWUP_MINIMUM, math.ceil(solver_settings.blowup_fraction * self.n_fluid))
         self._reordered_at = -REORDER_MINIMUM
-        self._setup_matrix: sp.csr_matrix | None = None  # the PPE matrix of the last AMG setup, for `state`
+        self._setup_matrix: Matrix | None = None  # the PPE matrix of the last AMG setup, for `state`
         start = self._place_tank(0.0)
         if start.pose != (0.0, 0.0, 0.0):
             # A phase, or a motion file, can start the tank away from its reference pose: the liquid
@@ -597,9 +600,9 @@ class Solver:
             self._reorder()
         rho = self.case.fluid.density
         pos, vel = p.position, p.velocity
-        active = p.active
+        active = p.active  # as the step starts: only `_check_state` takes particles out, at its end
         escaped = np.flatnonzero(~active[:nf])
-        frozen = pos[escaped].copy()
+        frozen = pos[escaped].copy() if len(escaped) else None
         seconds: dict[str, float] = {}
         clock = time.perf_counter()
 
@@ -623,12 +626,12 @@ class Solver:
             # Walls and dummies as the projection sees them: predicted like the fluid, u_w^n + g dt.
             # G = rho (u_pred - u_w^{n+1}) / dt = rho (g - a_wall) is then the normal pressure gradient
             # that stops the liquid at the wall (see ppe.neumann_ghost_term).
-            predicted = vel[nf:] + dt * self.gravity
+            predicted = np.empty((p.count - nf, 2))
+            predict_walls(vel, nf, dt, self.gravity[0], self.gravity[1], predicted)
         self._place_tank(self.time + dt)
         if s.neumann:
-            self._ghost_gradient[nf:] = rho / dt * (predicted - vel[nf:])
-            div_velocity = vel.copy()
-            div_velocity[nf:] = predicted
+            div_velocity = np.empty_like(vel)
+            wall_gradient(vel, predicted, nf, rho / dt, self._ghost_gradient, div_velocity)
         else:
             div_velocity = vel
         # At r* every sum up to the velocity correction uses the pairs within the kernel radius: a
@@ -660,11 +663,7 @@ class Solver:
                 pos, density_pairs.offsets, density_pairs.indices, nf, surface, s.re_pnd
             )
         # Dry boundary: a wall particle on the free-surface side of the test, and the dummies behind it.
-        dry = np.zeros(p.count, np.bool_)
-        if s.neumann:
-            dry[nf:m] = surface[nf:m]
-            if len(self.dummies):
-                dry[self.dummies] = surface[self.dummy_wall]
+        dry = dry_boundary(surface, nf, m, self.dummy_wall, p.count) if s.neumann else np.zeros(p.count, np.bool_)
         lap("density_surface")
 
         kappa = compressibility_kappa(self.case.method.sound_speed, c.n0_laplacian, c.lam, dt)
@@ -716,13 +715,13 @@ class Solver:
             grad = gradient(
                 pos, p.pressure, density_pairs.offsets, density_pairs.indices, nf, s.kernel, s.re_pnd, c.n0, s.gradient
             )
-        add_velocity_change(pos, vel, -dt / rho * grad, active, dt)
+        add_velocity_change(pos, vel, grad, -dt / rho, active, dt)
         if s.collision_distance > 0.0:
             # A pair beyond r_e at r* cannot close to the collision distance in one correction.
             dv = collision_guard(
                 pos, vel, p.kind, near.offsets, near.indices, nf, s.collision_distance, s.collision_restitution, FLUID
             )
-            add_velocity_change(pos, vel, dv, active, dt)
+            add_velocity_change(pos, vel, dv, 1.0, active, dt)
         if s.shifting > 0.0:
             # The concentration's sums are the density pass's at r* (see shifting_displacement).
             pos[:nf] += shifting_displacement(
@@ -731,10 +730,11 @@ class Solver:
             )  # fmt: skip
         if self.wall_guard > 0.0:
             self._guard_walls(active[:nf])
-        vel[escaped] = 0.0
-        pos[escaped] = frozen
-        p.pressure[escaped] = 0.0
-        p.surface[escaped] = False
+        if len(escaped):
+            vel[escaped] = 0.0
+            pos[escaped] = frozen
+            p.pressure[escaped] = 0.0
+            p.surface[escaped] = False
         lap("correction")
 
         self.time += dt
@@ -744,19 +744,19 @@ class Solver:
         # jumps of the collision and wall guards: those are position fixes, and a few splash
         # particles bouncing off a wall held case 1's step at a third of the force limit.
         self._max_acceleration = max(largest_force(acceleration, grad, rho, active), self.case.fluid.gravity)
-        courant = self._check_state(dt)
-        volume = interior_volume(n_star[:nf], surface, active, c.n0)
+        courant, leaving = self._check_state(dt, active[:nf])
+        volume, n_surface = interior_volume(n_star[:nf], surface, active, c.n0)
         return StepStats(
             time=self.time,
             dt=dt,
             cg_iterations=stats.iterations,
             residual=stats.residual,
             max_courant=courant,
-            n_surface=int(np.count_nonzero(surface[:nf] & active[:nf])),
+            n_surface=n_surface,
             volume_ratio=volume,
             hierarchy_rebuilt=stats.rebuilt,
             neighbor_builds=self._list_builds,
-            n_escaped=int(np.count_nonzero(~np.isnan(p.escape_time[:nf]))),
+            n_escaped=len(escaped) + leaving,
             seconds=seconds,
         )
 
@@ -781,15 +781,15 @@ class Solver:
                 behind, self.case.method.collision_restitution,
             )  # fmt: skip
             return
-        low = np.array([g, g])
-        high = np.array([tank.length - g, tank.height - g if tank.closed else np.inf])
-        outside = outside_box(
+        low = (g, g)
+        high = (tank.length - g, tank.height - g if tank.closed else np.inf)
+        outside, count = outside_box(
             p.position[:nf], active, state.x, state.y, math.cos(state.angle), math.sin(state.angle),
             low[0], high[0], low[1], high[1], np.inf if tank.closed else tank.height,
         )  # fmt: skip
-        index = np.flatnonzero(outside)
-        if len(index) == 0:
+        if count == 0:
             return
+        index = np.flatnonzero(outside)
         b = motion.to_tank(p.position[index], state)
         wall_velocity = motion.rigid_velocity(p.position[index], state)
         cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)
@@ -809,8 +809,9 @@ class Solver:
         p.position[index] = motion.to_inertial(b, state)
         p.velocity[index] = wall_velocity + relative @ rotate_in
 
-    def _check_state(self, dt: float) -> float:
-        """NaN, escapes and blow-ups after a step; returns the largest Courant number.
+    def _check_state(self, dt: float, active: np.ndarray) -> tuple[float, int]:
+        """NaN, escapes and blow-ups after a step, among the fluid rows `active` (still in the
+        computation); returns the largest Courant number and how many rows left the computation.
 
         A fluid particle outside the domain (see `_domain`) leaves the computation. The run stops as
         diverged on NaN, or when more than `solver.blowup_fraction` of the fluid (at least 5
@@ -818,11 +819,10 @@ class Solver:
         """
         p, nf, l0 = self.particles, self.n_fluid, self.case.particles.spacing
         pos, vel = p.position[:nf], p.velocity[:nf]
-        active = p.active[:nf]
         x0, x1, y0, y1 = self._bounds
         state = self.tank
         limit = self.case.solver.courant_limit
-        bad, leaving, courant, fast, fastest = survey_fluid(
+        bad, leaving, count, courant, fast, fastest = survey_fluid(
             pos, vel, active, state.x, state.y, math.cos(state.angle), math.sin(state.angle), x0, x1, y0, y1, dt, l0,
             limit,
         )  # fmt: skip
@@ -831,7 +831,6 @@ class Solver:
                 f"fluid particle {bad} got a NaN position or velocity at t = {self.time:.5f} s; "
                 "try a smaller time step (time.courant or time.dt)"
             )
-        count = int(np.count_nonzero(leaving))
         if count > self._blowup:
             i = int(np.flatnonzero(leaving)[0])
             local = motion.to_tank(pos[i : i + 1], state)[0]
@@ -852,4 +851,4 @@ class Solver:
                 f"to t = {self.time:.5f} s (fastest: particle {fastest}, {speed:.3g} m/s): a blow-up; try a "
                 "smaller time step"
             )
-        return float(courant)
+        return float(courant), int(count)

@@ -33,15 +33,53 @@ def advance_explicit(position, velocity, acceleration, active, dt):
 
 
 @compiled()
-def add_velocity_change(position, velocity, change, active, dt):
-    """u += du, r += dt du for the active rows of `change` (eq. 12-13: the correction moves a
-    particle by dt times the velocity it adds)."""
+def add_velocity_change(position, velocity, change, scale, active, dt):
+    """u += s du, r += dt s du for the active rows of `change` (eq. 12-13: the correction moves a
+    particle by dt times the velocity it adds); s = -dt / rho turns a pressure gradient into the
+    velocity it adds, s = 1 takes a velocity change as it is."""
     for i in range(change.shape[0]):
         if not active[i]:
             continue
         for axis in range(2):
-            velocity[i, axis] = velocity[i, axis] + change[i, axis]
-            position[i, axis] = position[i, axis] + dt * change[i, axis]
+            du = scale * change[i, axis]
+            velocity[i, axis] = velocity[i, axis] + du
+            position[i, axis] = position[i, axis] + dt * du
+
+
+@compiled()
+def predict_walls(velocity, first, dt, gx, gy, predicted):
+    """u_w^n + dt g of the rows from `first` on (walls and dummies), into `predicted`: the velocity
+    the projection gives them, as it gives the fluid its u* (see `Solver.step`)."""
+    for i in range(predicted.shape[0]):
+        predicted[i, 0] = velocity[first + i, 0] + dt * gx
+        predicted[i, 1] = velocity[first + i, 1] + dt * gy
+
+
+@compiled()
+def wall_gradient(velocity, predicted, first, scale, ghost_gradient, div_velocity):
+    """After the tank has moved to t + dt, for the rows from `first` on (walls and dummies): the
+    pressure gradient the wall imposes, G = (rho / dt) (u_pred - u_w^{n+1}) (scale = rho / dt),
+    into `ghost_gradient`; and into `div_velocity` the velocity the divergence sees, the fluid's
+    u* and the walls' u_pred."""
+    for i in range(first):
+        div_velocity[i, 0] = velocity[i, 0]
+        div_velocity[i, 1] = velocity[i, 1]
+    for i in range(predicted.shape[0]):
+        for axis in range(2):
+            ghost_gradient[first + i, axis] = scale * (predicted[i, axis] - velocity[first + i, axis])
+            div_velocity[first + i, axis] = predicted[i, axis]
+
+
+@compiled()
+def dry_boundary(surface, nf, m, dummy_wall, count):
+    """(count,) flags of the dry boundary: a wall row (nf..m-1) on the free-surface side of the
+    test, and each dummy (rows m..) behind such a wall row (`dummy_wall`: its nearest wall row)."""
+    dry = np.zeros(count, np.bool_)
+    for i in range(nf, m):
+        dry[i] = surface[i]
+    for k in range(dummy_wall.shape[0]):
+        dry[m + k] = surface[dummy_wall[k]]
+    return dry
 
 
 @compiled()
@@ -137,15 +175,19 @@ def largest_active(values, active):
 @compiled()
 def interior_volume(number_density, surface, active, n0):
     """The mean n*/n0 of the active interior (non-surface) rows of `number_density` (NaN when there
-    are none). A diagnostic: summed in row order, where NumPy's mean sums in pairs, so it differs
-    from the former NumPy line in the last bits."""
+    are none), and the count of the active surface rows. A diagnostic: summed in row order, where
+    NumPy's mean sums in pairs, so it differs from the former NumPy line in the last bits."""
     total = 0.0
     count = 0
+    on_surface = 0
     for i in range(number_density.shape[0]):
-        if active[i] and not surface[i]:
-            total += number_density[i]
-            count += 1
-    return total / count / n0 if count else math.nan
+        if active[i]:
+            if surface[i]:
+                on_surface += 1
+            else:
+                total += number_density[i]
+                count += 1
+    return (total / count / n0 if count else math.nan), on_surface
 
 
 @compiled()
@@ -163,27 +205,31 @@ def outside_tank_box(x, y, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, s
 
 @compiled(parallel=True)
 def outside_box(position, active, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, sides_below):
-    """Flags of the active particles outside the box of `outside_tank_box`."""
+    """Flags of the active particles outside the box of `outside_tank_box`, and their count."""
     n = position.shape[0]
     outside = np.zeros(n, np.bool_)
+    count = 0
     for i in prange(n):
         if active[i]:
-            outside[i] = outside_tank_box(
+            out = outside_tank_box(
                 position[i, 0], position[i, 1], ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, sides_below
             )
-    return outside
+            outside[i] = out
+            count += out
+    return outside, count
 
 
 @compiled()
 def survey_fluid(position, velocity, active, ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, dt, l0, limit):
     """The checks after a step, in one pass over the fluid rows.
 
-    Returns (bad, leaving, largest_courant, fast, fastest): the first active row with a non-finite
-    position or velocity (-1: none); flags of the active rows outside [x_low, x_high] x [y_low,
-    y_high] in tank coordinates (`outside_tank_box`); among the others, the largest |u| dt / l0,
-    how many exceed `limit` and the row of the largest |u| (-1: none)."""
+    Returns (bad, leaving, count, largest_courant, fast, fastest): the first active row with a
+    non-finite position or velocity (-1: none); flags of the active rows outside [x_low, x_high] x
+    [y_low, y_high] in tank coordinates (`outside_tank_box`) and their count; among the others, the
+    largest |u| dt / l0, how many exceed `limit` and the row of the largest |u| (-1: none)."""
     n = position.shape[0]
     leaving = np.zeros(n, np.bool_)
+    count = 0
     bad = -1
     largest = 0.0
     fastest = -1
@@ -199,6 +245,7 @@ def survey_fluid(position, velocity, active, ox, oy, cos_a, sin_a, x_low, x_high
             position[i, 0], position[i, 1], ox, oy, cos_a, sin_a, x_low, x_high, y_low, y_high, math.inf
         ):
             leaving[i] = True
+            count += 1
             continue
         speed = math.sqrt(velocity[i, 0] ** 2 + velocity[i, 1] ** 2)
         courant = speed * dt / l0
@@ -207,4 +254,4 @@ def survey_fluid(position, velocity, active, ox, oy, cos_a, sin_a, x_low, x_high
         if speed > top_speed:
             top_speed = speed
             fastest = i
-    return bad, leaving, largest, fast, fastest
+    return bad, leaving, count, largest, fast, fastest

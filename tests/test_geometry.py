@@ -87,6 +87,40 @@ def test_sway_pose_and_velocity_agree():
     assert motion.tank_state(case, 0.0).x == 0.0
 
 
+def test_combined_sines_add_per_degree_of_freedom_as_the_formula_says():
+    """tank_state of two sways and a roll, ramped, against X = sum A s(t) sin(omega t + phase) and
+    its derivatives written out with NumPy: equal to the last bit."""
+    case = parse_case(
+        "[motion]\nkind = 'combined'\ncenter = [0.3, 0.0]\n"
+        "[[motion.components]]\nkind = 'sway'\namplitude = 0.02\nperiod = 1.1\nphase = 30.0\nramp = 0.8\n"
+        "[[motion.components]]\nkind = 'sway'\namplitude = 0.01\nperiod = 0.7\n"
+        "[[motion.components]]\nkind = 'roll'\namplitude = 4.0\nperiod = 1.5\nramp = 0.3\n"
+    )
+
+    def sine(a, period, phase, ramp, t):
+        w = 2 * math.pi / period
+        s, ds, d2s = (
+            (1.0, 0.0, 0.0)
+            if ramp == 0 or t >= ramp
+            else (
+                0.5 * (1 - math.cos(math.pi * t / ramp)),
+                0.5 * (math.pi / ramp) * math.sin(math.pi * t / ramp),
+                0.5 * (math.pi / ramp) ** 2 * math.cos(math.pi * t / ramp),
+            )
+        )
+        sn, cs = math.sin(w * t + phase), math.cos(w * t + phase)
+        return a * np.array([s * sn, ds * sn + s * w * cs, d2s * sn + 2 * ds * w * cs - s * w * w * sn])
+
+    for t in (0.2, 0.5, 1.7):
+        sway = np.zeros(3) + sine(0.02, 1.1, math.radians(30.0), 0.8, t) + sine(0.01, 0.7, 0.0, 0.0, t)
+        roll = np.zeros(3) + sine(math.radians(4.0), 1.5, 0.0, 0.3, t)
+        assert np.array_equal(motion.excitation(case, t), np.array([sway, np.zeros(3), roll]))
+        state = motion.tank_state(case, t)
+        dx, dy = -(math.cos(roll[0]) * 0.3), -(math.sin(roll[0]) * 0.3)
+        assert state.x == sway[0] + (0.3 + dx) and state.angle == roll[0]
+        assert state.vx == sway[1] - roll[1] * dy and state.vy == 0.0 + roll[1] * dx
+
+
 def test_roll_keeps_its_axis_fixed_and_velocity_is_rigid():
     case = parse_case("[motion]\nkind = 'roll'\namplitude = 10.0\ncenter = [0.3, 0.1]\n")
     axis = np.array([[0.3, 0.1]])

@@ -82,7 +82,7 @@ def test_the_default_cg_tolerance_leaves_an_algebraic_error_far_below_the_method
     for _ in range(30):  # past the start's first adjustments
         solver.step()
     matrix, b = last["system"]
-    exact = spla.spsolve(matrix.tocsc(), b)
+    exact = spla.spsolve(matrix.tocsr().tocsc(), b)
     x, stats = MultilevelCG(case.solver.tolerance, 500).solve(matrix, b, np.zeros_like(b))
     assert stats.converged
     rho_g_h = case.fluid.density * case.fluid.gravity * case.fluid.depth

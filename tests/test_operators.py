@@ -149,6 +149,21 @@ def test_neighbor_lists_of_a_crowd_beyond_the_first_row_capacity():
         assert sorted(row) == ([] if i == 7 else sorted(reference[i] - {7}))
 
 
+def test_lists_know_their_longest_row_and_the_filtered_list_keeps_the_pairs_in_order():
+    """The longest row, counted as the list is compacted, is the one the offsets give (the next
+    search's room is sized by it); the pairs within a shorter radius keep the longer list's order."""
+    from mps_cli.neighbors import neighbors_within
+
+    pos = scattered()
+    nl = find_neighbors(pos, 180, 3.05 * L0)
+    near = neighbors_within(nl, pos, 2.1 * L0)
+    assert nl.longest == np.diff(nl.offsets).max() and near.longest == np.diff(near.offsets).max()
+    for i in range(180):
+        row = nl.indices[nl.offsets[i] : nl.offsets[i + 1]]
+        close = np.hypot(*(pos[row] - pos[i]).T) < 2.1 * L0
+        assert near.indices[near.offsets[i] : near.offsets[i + 1]].tolist() == row[close].tolist()
+
+
 @pytest.mark.parametrize("kernel", KERNEL_NAMES)
 def test_density_surface_divergence_match_reference(kernel):
     pos = scattered()
@@ -292,7 +307,7 @@ def test_ppe_matrix_matches_dense_reference_and_is_spd(kernel):
     dirichlet = rng.random(m) < 0.2
     re = 4.0 * L0
     nl = find_neighbors(pos, m, re)
-    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 2.5, 7.0).toarray()
+    matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, KERNELS[kernel], re, 2.5, 7.0).tocsr().toarray()
     _, r = pair_arrays(pos[:m])
     np.fill_diagonal(r, np.inf)
     w = ref_weight(kernel, r, re)
@@ -340,7 +355,7 @@ def test_pressure_solvers_meet_their_tolerance(engine):
     nl = find_neighbors(pos, m, 4.0 * L0)
     matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, 4.0 * L0, 0.1, 24.5)
     b = np.where(dirichlet, 0.0, np.random.default_rng(23).uniform(0.5, 1.5, m))
-    exact = spla.spsolve(matrix.tocsc(), b)
+    exact = spla.spsolve(matrix.tocsr().tocsc(), b)
     solver = SOLVERS[engine](1e-10, 200, reuse=3)
     x = np.zeros(m)
     for step in range(5):  # the third and fifth solves reuse an older setup
@@ -367,7 +382,7 @@ def test_hybrid_smoother_solves_in_blocks_and_repeats_on_any_thread_count(monkey
     nl = find_neighbors(pos, m, 2.1 * L0)
     matrix = build_matrix(pos, nl.offsets, nl.indices, m, dirichlet, 0, 2.1 * L0, 0.0, 24.5)
     b = np.where(dirichlet, 0.0, np.random.default_rng(5).uniform(0.5, 1.5, m))
-    exact = spla.spsolve(matrix.tocsc(), b)
+    exact = spla.spsolve(matrix.tocsr().tocsc(), b)
     assert len(ppe.smoother_blocks(m)) - 1 == 8  # 11 blocks' worth of rows: the power of two below
     answers = []
     threads = numba.get_num_threads()
@@ -490,7 +505,7 @@ def jittered_lattice_matrix(re: float):
     pos = np.stack([xs.ravel(), ys.ravel()], axis=1) + rng.normal(scale=0.05 * L0, size=(3200, 2))
     dirichlet = pos[:, 1] > 38.5 * L0
     nl = find_neighbors(pos, 3200, re * L0)
-    return build_matrix(pos, nl.offsets, nl.indices, 3200, dirichlet, 0, re * L0, 0.0, 24.5).sorted_indices()
+    return build_matrix(pos, nl.offsets, nl.indices, 3200, dirichlet, 0, re * L0, 0.0, 24.5).tocsr().sorted_indices()
 
 
 @pytest.mark.parametrize("re", [2.1, 4.0])
