@@ -104,3 +104,42 @@ def test_the_benchmark_script_answers_bad_input_with_one_sentence_and_exit_2():
     assert "method.preset = 'default' is not allowed" in result.stderr
     assert "Traceback" not in result.stderr
     assert result.stderr.count("\n") == 1
+
+
+def test_the_version_comparison_answers_bad_input_with_one_sentence_and_exit_2(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "scripts" / "compare_versions.py"
+    for args, message in (
+        ([str(tmp_path)], "is neither a folder with an mps_cli package nor a git revision"),
+        ([str(script.parent.parent), "--blocks", "0"], "--block and --blocks must be at least 1"),
+    ):
+        result = subprocess.run([sys.executable, str(script), *args], capture_output=True, text=True, timeout=120)
+        assert result.returncode == 2
+        assert message in result.stderr
+        assert "Traceback" not in result.stderr and result.stderr.count("\n") == 1
+
+
+def test_the_version_comparison_renames_the_reference_package_and_keeps_its_folder(monkeypatch, tmp_path):
+    """The reference copy imports itself only (never this version's `mps_cli`), and the same
+    sources give the same folder, so its Numba cache serves the next comparison."""
+    import importlib.util
+    import re
+    import sys
+    from pathlib import Path
+
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+    path = Path(__file__).resolve().parent.parent / "scripts" / "compare_versions.py"
+    spec = importlib.util.spec_from_file_location("compare_versions", path)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "compare_versions", module)
+    spec.loader.exec_module(module)
+
+    folder = module.reference_package(str(path.parent.parent))
+    assert module.reference_package(str(path.parent.parent)) == folder
+    sources = sorted((folder / module.REFERENCE).rglob("*.py"))
+    assert {p.name for p in sources} >= {"solver.py", "ppe.py", "neighbors.py", "run.py"}
+    for source in sources:
+        assert not re.search(r"\bmps_cli\b", source.read_text()), source.name
