@@ -252,10 +252,6 @@ class CsrMatrix:
         self.data = data
         self.shape = shape
 
-    @property
-    def nnz(self) -> int:
-        return int(self.indptr[-1])
-
     def tocsr(self) -> sp.csr_matrix:
         """The same arrays as a scipy CSR matrix (not copied)."""
         return sp.csr_matrix((self.data, self.indices, self.indptr), shape=self.shape, copy=False)
