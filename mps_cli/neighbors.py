@@ -24,7 +24,7 @@ class NeighborList:
     offsets: np.ndarray  # (rows + 1,) uint64
     indices: np.ndarray  # (offsets[-1],) uint32
     radius: float
-    longest: int = -1  # entries of the longest row (-1: not known, counted when asked)
+    longest: int  # entries of the longest row
 
     @property
     def rows(self) -> int:
@@ -32,8 +32,7 @@ class NeighborList:
 
     def next_capacity(self) -> int:
         """Row slots for the next search: the longest row now, with room for a quarter more."""
-        longest = self.longest if self.longest >= 0 else int(np.diff(self.offsets).max(initial=0))
-        return max(ROW_CAPACITY, longest + longest // 4 + 4)
+        return max(ROW_CAPACITY, self.longest + self.longest // 4 + 4)
 
 
 # Why unsigned: Numba lets a signed index count from the end of an array, so every a[k] with a
@@ -117,11 +116,11 @@ def _fill_rows(position, rows, radius, reach, cell_start, ordered, cell_of, ncx,
 
 
 @compiled(parallel=True)
-def _compacted(source, row_start, stride, counts):
+def _compacted(source, row_start, counts):
     """Compressed rows (offsets, indices, longest row) from rows stored with gaps: row i's counts[i]
-    entries are read from source[row_start[i]:], or from source[i * stride:] when `stride` > 0,
-    and written to indices[offsets[i]:]. One call for the prefix sum, the allocation and the copy
-    (as NumPy lines they cost 50 us a list in the time loop, where their Python runs cold)."""
+    entries are read from source[row_start[i]:] and written to indices[offsets[i]:]. One call for
+    the prefix sum, the allocation and the copy (as NumPy lines they cost 50 us a list in the time
+    loop, where their Python runs cold)."""
     rows = counts.shape[0]
     offsets = np.zeros(rows + 1, OFFSET)
     longest = 0
@@ -130,7 +129,7 @@ def _compacted(source, row_start, stride, counts):
         longest = max(longest, np.int64(counts[i]))
     indices = np.empty(offsets[rows], INDEX)
     for i in prange(rows):
-        read = OFFSET(i) * OFFSET(stride) if stride > 0 else OFFSET(row_start[i])
+        read = OFFSET(row_start[i])
         for k in range(offsets[i], offsets[i + 1]):
             indices[k] = source[read]
             read += OFFSET(1)
@@ -156,7 +155,7 @@ def _keep_within(position, offsets, indices, radius):
             kept[fill] = j
             fill += OFFSET(dx * dx + dy * dy < r2)
         counts[i] = fill - offsets[i]
-    return _compacted(kept, offsets, 0, counts)
+    return _compacted(kept, offsets, counts)
 
 
 def neighbors_within(nl: NeighborList, position: np.ndarray, radius: float) -> NeighborList:
@@ -203,7 +202,7 @@ def find_neighbors(
     if active is None:
         active = np.ones(position.shape[0], np.bool_)
     if not active.any():
-        return NeighborList(np.zeros(rows + 1, OFFSET), np.zeros(0, INDEX), radius)
+        return NeighborList(np.zeros(rows + 1, OFFSET), np.zeros(0, INDEX), radius, 0)
     ncx, ncy, cell_start, ordered, cell_of = _bin_particles(position, radius / CELL_REACH, active)
     counts = np.zeros(rows, np.int64)
     while True:
@@ -214,7 +213,7 @@ def find_neighbors(
         if most < capacity:
             break
         capacity = 2 * most  # crowded rows (a splash squeezed against a wall): once more, with room
-    offsets, indices, longest = _compacted(slots, counts, capacity, counts)  # rows at i * capacity (counts: unread)
+    offsets, indices, longest = _compacted(slots, np.arange(rows, dtype=OFFSET) * OFFSET(capacity), counts)
     return NeighborList(offsets, indices, radius, int(longest))
 
 
