@@ -496,9 +496,10 @@ class MultilevelCG(PressureSolver):
         """z = M r with the current hierarchy (for tests and studies; the solve calls the kernel)."""
         z = np.empty(r.shape[0])
         indptr, columns, values = _unsigned_csr(matrix)
+        diagonal_at, reaches_back = _row_layout(indptr, columns, self._blocks)
         _precondition(
-            indptr, columns, values, _diagonal_positions(indptr, columns), self._blocks, self._coarse,
-            self._transfer, self._coarse_inverse, r, z, np.empty(r.shape[0]), np.empty(r.shape[0]), *self._scratch(),
+            indptr, columns, values, diagonal_at, self._blocks, reaches_back, self._coarse, self._transfer,
+            self._coarse_inverse, r, z, np.empty(r.shape[0]), np.empty(r.shape[0]), *self._scratch(),
         )  # fmt: skip
         return z
 
@@ -751,16 +752,43 @@ def _forward_sweep_from_zero(indptr, columns, values, diagonal_at, blocks, b, x)
             x[i] = total / values[d]
 
 
+@compiled(parallel=True)
+def _row_layout(indptr, columns, blocks):
+    """Each row's diagonal entry and whether the row has an entry in an earlier block (a column
+    below its block's first row): the rows for which `_hybrid_residual` reads the lower triangle.
+    The same for every V-cycle of a solve, so found once per solve, the blocks at once. A row holds
+    its lower entries first, then the diagonal, then the upper ones (`assemble_csr`; the sweeps
+    rely on it too), so the scan stops at the diagonal."""
+    n = indptr.shape[0] - 1
+    diagonal_at = np.empty(n, np.uint64)
+    back = np.zeros(n, np.bool_)
+    for block in prange(blocks.shape[0] - 1):
+        lo = blocks[block]
+        for i in range(lo, blocks[block + 1]):
+            k = indptr[i]
+            end = indptr[i + 1]  # (every row has its diagonal; the bound only keeps the scan in the row)
+            reaches = False
+            while k < end and columns[k] != i:
+                reaches |= columns[k] < lo
+                k += OFFSET_ONE
+            diagonal_at[i] = k
+            back[i] = reaches
+    return diagonal_at, back
+
+
 @compiled(parallel=True, reorder_sums=True)
-def _hybrid_residual(indptr, columns, values, diagonal_at, blocks, z, out):
+def _hybrid_residual(indptr, columns, values, diagonal_at, blocks, reaches_back, z, out):
     """out = r - A z after `_forward_sweep_from_zero` ((D + L_B) z = r): -(U + L_off) z, the upper
-    triangle and the lower entries of other blocks (columns below the row's block). With one block
-    this is -U z, half a product."""
+    triangle and the lower entries of other blocks (columns below the row's block). Only the rows
+    that have such entries (`reaches_back`, a few along each block's edge) read their lower
+    triangle: reading it in every row of every block but the first made this half product cost
+    as much as a whole one (case 1, two blocks: 31 against 30 us; 99 k unknowns in 32 blocks:
+    1.01 against 0.74 ms). With one block this is -U z."""
     for block in prange(blocks.shape[0] - 1):
         lo = blocks[block]
         for i in range(lo, blocks[block + 1]):
             total = 0.0
-            if lo > 0:
+            if reaches_back[i]:
                 for k in range(indptr[i], diagonal_at[i]):
                     c = columns[k]
                     if c < lo:
@@ -871,19 +899,20 @@ def _in_order(partial):
 
 
 @compiled(reorder_sums=True)
-def _precondition(indptr, columns, values, diagonal_at, blocks, coarse, transfer, coarse_inverse, r, z, work, old,
-                  xs, bs, ws):  # fmt: skip
+def _precondition(indptr, columns, values, diagonal_at, blocks, reaches_back, coarse, transfer, coarse_inverse, r, z,
+                  work, old, xs, bs, ws):  # fmt: skip
     """z = M r, the V-cycle of `MultilevelCG`. Level 0 is the current matrix, smoothed by hybrid
     Gauss-Seidel in `blocks` (see `smoother_blocks`; with one block, plain Gauss-Seidel); coarse
     level c >= 1 keeps its unknowns in xs, right-hand side in bs and residual in ws at
     [vec[c-1], vec[c]); the middle levels' matrices are in the `coarse` stack, the prolongators and
     restrictions in `transfer` (see `_stack`); `work` holds level 0's residual, `old` its state
-    before the backward sweep."""
+    before the backward sweep; `diagonal_at` and `reaches_back` are the finest matrix's row layout
+    (`_row_layout`)."""
     a_rows, a_ptr, a_col, a_val, a_diag = coarse
     p_rows, p_ptr, p_col, p_val, r_rows, r_ptr, r_col, r_val, vec = transfer
     levels = vec.shape[0]  # level 0 and levels - 1 coarse ones
     _forward_sweep_from_zero(indptr, columns, values, diagonal_at, blocks, r, z)
-    _hybrid_residual(indptr, columns, values, diagonal_at, blocks, z, work)
+    _hybrid_residual(indptr, columns, values, diagonal_at, blocks, reaches_back, z, work)
     for c in range(1, levels):  # down
         lo, hi = vec[c - 1], vec[c]
         restriction = r_ptr[r_rows[c - 1] : r_rows[c]]
@@ -921,7 +950,7 @@ def multilevel_pcg(indptr, columns, values, blocks, coarse, transfer, coarse_inv
     old = np.empty(n)
     direction = np.empty(n)
     partial = np.empty(blocks.shape[0] - 1)
-    diagonal_at = _diagonal_positions(indptr, columns)
+    diagonal_at, reaches_back = _row_layout(indptr, columns, blocks)
     _parallel_spmv(indptr, columns, values, x, q)
     b_norm2 = 0.0
     residual2 = 0.0
@@ -932,8 +961,8 @@ def multilevel_pcg(indptr, columns, values, blocks, coarse, transfer, coarse_inv
     target2 = tol * tol * b_norm2
     iterations = 0
     if residual2 > target2:
-        _precondition(indptr, columns, values, diagonal_at, blocks, coarse, transfer, coarse_inverse, r, z, work, old,
-                      xs, bs, ws)  # fmt: skip
+        _precondition(indptr, columns, values, diagonal_at, blocks, reaches_back, coarse, transfer, coarse_inverse, r,
+                      z, work, old, xs, bs, ws)  # fmt: skip
         direction[:] = z
         _block_dot(blocks, r, z, partial)
         rz = _in_order(partial)
@@ -945,8 +974,8 @@ def multilevel_pcg(indptr, columns, values, blocks, coarse, transfer, coarse_inv
             iterations += 1
             if residual2 <= target2 or not math.isfinite(residual2):
                 break
-            _precondition(indptr, columns, values, diagonal_at, blocks, coarse, transfer, coarse_inverse, r, z, work,
-                          old, xs, bs, ws)  # fmt: skip
+            _precondition(indptr, columns, values, diagonal_at, blocks, reaches_back, coarse, transfer, coarse_inverse,
+                          r, z, work, old, xs, bs, ws)  # fmt: skip
             _block_dot(blocks, r, z, partial)
             rz_next = _in_order(partial)
             _new_direction(blocks, rz_next / rz, z, direction)

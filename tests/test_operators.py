@@ -398,6 +398,38 @@ def test_hybrid_smoother_solves_in_blocks_and_repeats_on_any_thread_count(monkey
     assert all(np.array_equal(x, answers[0][0]) and its == answers[0][1] for x, its in answers)
 
 
+def test_the_hybrid_residual_reads_back_only_where_a_row_reaches_an_earlier_block(monkeypatch):
+    """`_row_layout` finds each row's diagonal and flags the rows with a column in an earlier block,
+    as a plain scan of the rows does; with those flags the residual after the forward sweep is
+    r - A z, the lower entries of other blocks included (a shuffled numbering, so that many rows
+    reach back, and the lattice's order, where only the rows along a block's edge do)."""
+    from mps_cli import ppe
+
+    monkeypatch.setattr(ppe, "SMOOTHER_BLOCK_ROWS", 100)
+    pos = scattered(900)
+    m = 860
+    rng = np.random.default_rng(8)
+    for order in (np.arange(len(pos)), rng.permutation(len(pos))):
+        p = pos[order]
+        dirichlet = p[:m, 1] > p[:, 1].max() - 1.5 * L0
+        nl = find_neighbors(p, m, 2.1 * L0)
+        matrix = build_matrix(p, nl.offsets, nl.indices, m, dirichlet, 0, 2.1 * L0, 0.0, 24.5)
+        indptr, columns, values = ppe._unsigned_csr(matrix)
+        blocks = ppe.smoother_blocks(m)
+        diagonal_at, reaches_back = ppe._row_layout(indptr, columns, blocks)
+        assert np.array_equal(diagonal_at, ppe._diagonal_positions(indptr, columns))
+        first_of_block = blocks[np.searchsorted(blocks, np.arange(m), side="right") - 1].astype(np.int64)
+        expected = [
+            bool((matrix.indices[matrix.indptr[i] : matrix.indptr[i + 1]] < first_of_block[i]).any()) for i in range(m)
+        ]
+        assert np.array_equal(reaches_back, expected) and 0 < sum(expected) < m
+        r = rng.normal(size=m)
+        z, out = np.empty(m), np.empty(m)
+        ppe._forward_sweep_from_zero(indptr, columns, values, diagonal_at, blocks, r, z)
+        ppe._hybrid_residual(indptr, columns, values, diagonal_at, blocks, reaches_back, z, out)
+        assert out == pytest.approx(r - matrix.tocsr() @ z, rel=1e-9, abs=1e-12 * np.abs(r).max())
+
+
 def test_a_pressure_solver_leaves_every_blas_library_one_thread():
     """The coarsest level's factorisation runs in BLAS at every hierarchy setup: with a thread per
     core it took 290-550 ms instead of 5-10 ms on a busy 2-core machine (ppe.single_blas_thread)."""
