@@ -49,7 +49,9 @@ def _bin_particles(position, cell_size, active):
     """Counting sort of the active particles into square cells of side `cell_size`.
 
     Returns the grid's width and height in cells, `cell_start` (cell c = cy * ncx + cx holds
-    `ordered[cell_start[c]:cell_start[c + 1]]`) and each particle's cell (-1 when inactive)."""
+    `ordered[cell_start[c]:cell_start[c + 1]]`), each particle's cell (-1 when inactive), and the
+    positions in that order (`ordered_x`, `ordered_y`), so that the search reads each candidate strip
+    as one contiguous run."""
     n = position.shape[0]
     x_min = np.inf
     y_min = np.inf
@@ -74,16 +76,22 @@ def _bin_particles(position, cell_size, active):
         cell_start[c + 1] += cell_start[c]
     fill = cell_start[:-1].copy()
     ordered = np.empty(cell_start[-1], INDEX)
+    ordered_x = np.empty(cell_start[-1])
+    ordered_y = np.empty(cell_start[-1])
     for i in range(n):
         c = cell_of[i]
         if c >= 0:
-            ordered[fill[c]] = i
-            fill[c] += 1
-    return ncx, ncy, cell_start, ordered, cell_of
+            k = fill[c]
+            ordered[k] = i
+            ordered_x[k] = position[i, 0]
+            ordered_y[k] = position[i, 1]
+            fill[c] = k + 1
+    return ncx, ncy, cell_start, ordered, cell_of, ordered_x, ordered_y
 
 
 @compiled(parallel=True)
-def _fill_rows(position, rows, radius, reach, cell_start, ordered, cell_of, ncx, ncy, capacity, slots, counts):
+def _fill_rows(position, rows, radius, reach, cell_start, ordered, ordered_x, ordered_y, cell_of, ncx, ncy, capacity,
+               slots, counts):  # fmt: skip
     """Neighbours of each row into `capacity` slots per row (one distance test per candidate pair),
     in cell order. A row with more neighbours than slots gets its true count in
     `counts` and only its first `capacity` slots filled: the caller then retries with more."""
@@ -96,22 +104,27 @@ def _fill_rows(position, rows, radius, reach, cell_start, ordered, cell_of, ncx,
         cy = c // ncx
         xi = position[i, 0]
         yi = position[i, 1]
-        found = 0
-        base = i * capacity
-        last = base + capacity - 1
+        me = INDEX(i)
+        # Unsigned slot arithmetic, as for the lists' indices (above): with a signed slot every
+        # candidate's write carried a test for an index counting from the end. With the positions
+        # read in cell order too, a search takes 0.81-0.83 of its time for the paper's 4 l0 list
+        # and 0.90-0.94 for the default's 2.6 l0 (case 1, one and two threads).
+        found = OFFSET(0)
+        base = OFFSET(i) * OFFSET(capacity)
+        last = base + OFFSET(capacity - 1)
         lo = max(cx - reach, 0)
         hi = min(cx + reach, ncx - 1)
         for gy in range(max(cy - reach, 0), min(cy + reach + 1, ncy)):
             # Cells gx = cx-reach..cx+reach of one grid row are one contiguous strip of `ordered`.
             for k in range(OFFSET(cell_start[gy * ncx + lo]), OFFSET(cell_start[gy * ncx + hi + 1])):
                 j = ordered[k]
-                dx = position[j, 0] - xi
-                dy = position[j, 1] - yi
+                dx = ordered_x[k] - xi
+                dy = ordered_y[k] - yi
                 # Branch-free append: write every candidate, advance only past a neighbour (whether a
                 # candidate is one cannot be predicted). An overflowing row keeps writing its last
                 # slot and is redone with more room.
                 slots[min(base + found, last)] = j
-                found += (dx * dx + dy * dy < r2) & (j != i)
+                found += OFFSET((dx * dx + dy * dy < r2) & (j != me))
         counts[i] = found
 
 
@@ -203,12 +216,15 @@ def find_neighbors(
         active = np.ones(position.shape[0], np.bool_)
     if not active.any():
         return NeighborList(np.zeros(rows + 1, OFFSET), np.zeros(0, INDEX), radius, 0)
-    ncx, ncy, cell_start, ordered, cell_of = _bin_particles(position, radius / CELL_REACH, active)
+    ncx, ncy, cell_start, ordered, cell_of, ordered_x, ordered_y = _bin_particles(position, radius / CELL_REACH, active)
     counts = np.zeros(rows, np.int64)
     while True:
         slots = np.empty(rows * capacity, INDEX)
         counts[:] = 0
-        _fill_rows(position, rows, radius, CELL_REACH, cell_start, ordered, cell_of, ncx, ncy, capacity, slots, counts)
+        _fill_rows(
+            position, rows, radius, CELL_REACH, cell_start, ordered, ordered_x, ordered_y, cell_of, ncx, ncy, capacity,
+            slots, counts,
+        )  # fmt: skip
         most = int(counts.max(initial=0))
         if most < capacity:
             break
