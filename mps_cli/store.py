@@ -221,7 +221,10 @@ class RunWriter:
         self._frame_sets = {name: f["frames"][name] for name in ("time", "tank", *fields)}
         self._probe_sets = {name: f["probes"][name] for name in ("time", *(p.name for p in probes))}
         self._diag_sets = {name: f["diagnostics"][name] for name in DIAGNOSTICS}
-        self._slots = [f["restart"][f"slot{k}"] for k in range(RESTART_SLOTS)] if "restart" in f else []
+        slots = [f["restart"][f"slot{k}"] for k in range(RESTART_SLOTS)] if "restart" in f else []
+        # Each slot's datasets, opened once: opening one by name costs 0.1 ms, 16 of them a frame.
+        self._slots = [{name: slot[name] for name in slot} for slot in slots]
+        self._growing = {name for slot in self._slots for name, d in slot.items() if d.maxshape[:1] == (None,)}
         # Write next into the slot holding the older state, never over the newest one.
         self._slot = int(np.argmin([s["frame"][()] for s in self._slots])) if self._slots else 0
         self._probe_rows: list[tuple[float, dict[str, float]]] = []
@@ -255,9 +258,7 @@ class RunWriter:
         _append(self._frame_sets["time"], np.array([time]))
         _append(self._frame_sets["tank"], np.array([tank_pose]))
         for name in self.fields:
-            dataset = self._frame_sets[name]
-            dataset.resize(index + 1, axis=0)
-            dataset[index] = state[name]
+            _append(self._frame_sets[name], state[name][np.newaxis])
         self.frames_written += 1
         self.flush()
         if restart is not None and self._slots:
@@ -271,19 +272,19 @@ class RunWriter:
         if set(arrays) != layout:
             raise ValueError(f"the restart state has {sorted(arrays)}, the file's layout {sorted(layout)}")
         stamp = slot["frame"]
-        stamp[()] = -1
+        _write(stamp, -1)
         stamp.flush()
-        slot["rows"][:] = [self._probe_sets["time"].shape[0], self._diag_sets["time"].shape[0]]
+        _write(slot["rows"], [self._probe_sets["time"].shape[0], self._diag_sets["time"].shape[0]])
         slot["rows"].flush()
         for name, values in arrays.items():
             dataset = slot[name]
             values = np.asarray(values)
-            if dataset.maxshape[0] is None:
-                dataset.resize(values.shape[0], axis=0)
+            if name in self._growing:
+                dataset.id.set_extent(values.shape)
             if values.size:
-                dataset[...] = values
+                _write(dataset, values)
             dataset.flush()
-        stamp[()] = frame
+        _write(stamp, frame)
         stamp.flush()
         self._slot = (self._slot + 1) % RESTART_SLOTS
 
@@ -357,9 +358,26 @@ def _create_restart(f: h5py.File, layout: dict[str, RestartArray]) -> None:
 
 
 def _append(dataset: h5py.Dataset, values: np.ndarray) -> None:
-    start = dataset.shape[0]
-    dataset.resize(start + len(values), axis=0)
-    dataset[start:] = values
+    """Rows appended to a dataset that grows along its first axis."""
+    start, *tail = dataset.shape
+    dataset.id.set_extent((start + len(values), *tail))
+    if len(values):
+        _write(dataset, values, start)
+
+
+def _write(dataset: h5py.Dataset, values: Any, start: int | None = None) -> None:
+    """dataset[...] = values, or with `start` dataset[start:start + len(values)] = values, in one
+    call of HDF5's own write. h5py's item assignment builds its selections in Python, 0.1-0.25 ms
+    a call: most of the 10 ms a frame of case 1 took to write (about 30 writes a frame: the frame,
+    the probe and diagnostics rows since the last one, the restart slot). The values are cast to
+    the dataset's type first, as item assignment casts them."""
+    values = np.ascontiguousarray(values, dtype=dataset.dtype)
+    if start is None:
+        dataset.id.write(h5py.h5s.ALL, h5py.h5s.ALL, values)
+        return
+    file_space = dataset.id.get_space()
+    file_space.select_hyperslab((start,) + (0,) * (values.ndim - 1), values.shape)
+    dataset.id.write(h5py.h5s.create_simple(values.shape), file_space, values)
 
 
 # --------------------------------------------------------------------------------------------------
