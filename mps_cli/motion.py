@@ -13,12 +13,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from mps_cli.case import Case, Motion
 from mps_cli.motion_file import MotionTable, read_motion_table
+
+if TYPE_CHECKING:
+    from scipy.interpolate import CubicSpline
 
 
 @dataclass(frozen=True)
@@ -99,7 +102,10 @@ def table_spline(motion: Motion) -> CubicSpline:
 @lru_cache(maxsize=16)
 def _spline_of(table: MotionTable) -> CubicSpline:
     # Keyed by the table, which read_motion_table caches by the file's modification time: an
-    # edited file gives a new table and so a new spline.
+    # edited file gives a new table and so a new spline. (scipy.interpolate is imported here, not
+    # at the top: it takes 0.2 s, a tenth of every command's start, and only motion files need it.)
+    from scipy.interpolate import CubicSpline
+
     return CubicSpline(table.time, np.stack([table.x, table.y, table.angle], axis=1), axis=0)
 
 

@@ -29,10 +29,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import pyamg
 import scipy.linalg
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 from numba import prange
 from threadpoolctl import threadpool_limits
 
@@ -416,12 +414,16 @@ class PyamgCG(PressureSolver):
     """scipy's CG with pyamg's own V-cycle as preconditioner (the reference implementation)."""
 
     def _setup(self, matrix: Matrix) -> None:
+        import pyamg  # here, not at the top: the default engine does without it, 0.2 s of each start
+
         hierarchy = pyamg.smoothed_aggregation_solver(
             matrix.tocsr().sorted_indices(), symmetry="symmetric", strength=STRENGTH, max_coarse=200
         )
         self._preconditioner = hierarchy.aspreconditioner(cycle="V")
 
     def _cg(self, matrix: Matrix, b: np.ndarray, x0: np.ndarray, b_norm: float) -> tuple[np.ndarray, int, float]:
+        import scipy.sparse.linalg as spla
+
         count = [0]
 
         def tick(_: np.ndarray) -> None:
