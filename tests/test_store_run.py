@@ -172,3 +172,30 @@ def test_reader_refuses_files_that_are_not_runs(tmp_path):
 def test_small_tank_text_is_a_valid_case():
     assert parse_case(SMALL_TANK).particles.spacing == 0.004
     assert os.environ.get("MPS_NO_SUCH_VARIABLE") is None
+
+
+def test_the_writer_stores_what_item_assignment_would(tmp_path):
+    """`store._write` and `_append` (HDF5's own write on a hyperslab) against h5py's item assignment:
+    rows appended where they belong, float64 cast to float32 as NumPy casts it, bools, a scalar."""
+    from mps_cli.store import _append, _write
+
+    rng = np.random.default_rng(7)
+    rows = [rng.normal(size=(1, 50, 2)) * 10.0 ** rng.integers(-8, 8) for _ in range(3)]
+    flags = rng.random(50) < 0.5
+    with h5py.File(tmp_path / "w.h5", "w") as f:
+        ours = f.create_dataset("ours", (0, 50, 2), "f4", maxshape=(None, 50, 2), chunks=(1, 50, 2))
+        for row in rows:
+            _append(ours, row)
+        grown = f.create_dataset("grown", (0,), "f8", maxshape=(None,), chunks=(4,))
+        _append(grown, np.arange(3.0))
+        _append(grown, np.zeros(0))
+        _append(grown, np.arange(3.0, 10.0))
+        flag_set = f.create_dataset("flags", data=np.zeros(50, np.bool_))
+        _write(flag_set, flags)
+        stamp = f.create_dataset("stamp", data=np.int64(-1))
+        _write(stamp, 41)
+        assert ours.shape == (3, 50, 2)
+        assert np.array_equal(ours[()], np.concatenate(rows).astype(np.float32))
+        assert np.array_equal(grown[()], np.arange(10.0))
+        assert np.array_equal(flag_set[()], flags)
+        assert stamp[()] == 41
