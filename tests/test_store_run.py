@@ -199,3 +199,8 @@ def test_the_writer_stores_what_item_assignment_would(tmp_path):
         assert np.array_equal(grown[()], np.arange(10.0))
         assert np.array_equal(flag_set[()], flags)
         assert stamp[()] == 41
+        with pytest.raises(ValueError, match="shape"):
+            _write(flag_set, flags[:-1])  # HDF5 itself would read past the end of the values
+        with pytest.raises(ValueError, match="shape"):
+            _append(ours, np.zeros((1, 49, 2)))
+        assert ours.shape == (3, 50, 2)  # refused before it grew
