@@ -169,6 +169,13 @@ def to_inertial(body: np.ndarray, state: TankState) -> np.ndarray:
     return np.stack([x, y], axis=1)
 
 
+def point_to_inertial(bx: float, by: float, state: TankState) -> tuple[float, float]:
+    """`to_inertial` of one point, in floats: the same operations in the same order, so the same
+    result, without the 10 us a one-row array costs (a pressure probe, every step)."""
+    cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)
+    return state.x + cos_a * bx - sin_a * by, state.y + sin_a * bx + cos_a * by
+
+
 def to_tank(position: np.ndarray, state: TankState) -> np.ndarray:
     """Tank coordinates (M, 2) of inertial positions: b = R(-angle) (r - origin)."""
     cos_a, sin_a = math.cos(state.angle), math.sin(state.angle)

@@ -39,7 +39,7 @@ import numpy as np
 
 from mps_cli.case import Case
 from mps_cli.jit import compiled
-from mps_cli.motion import TankState, to_inertial
+from mps_cli.motion import TankState, point_to_inertial
 from mps_cli.operators import KERNELS, weight
 from mps_cli.particles import FLUID, WALL, Particles
 
@@ -213,15 +213,15 @@ def weighted_pressure(position, pressure, kind, rows, px, py, radius, wall_only,
 
 def pressure_at(spec: ProbeSpec, particles: Particles, tank: TankState, n_active: int) -> float:
     """Kernel-weighted pressure of fluid and wall particles around the probe point; 0 when dry."""
-    point = to_inertial(np.array([spec.position]), tank)[0]
+    px, py = point_to_inertial(spec.position[0], spec.position[1], tank)
     return float(
         weighted_pressure(
             particles.position,
             particles.pressure,
             particles.kind,
             n_active,
-            point[0],
-            point[1],
+            px,
+            py,
             spec.radius,
             spec.wall_only,
             FLUID,

@@ -275,3 +275,15 @@ def test_a_heaved_tank_loads_its_floor_with_rho_h_times_g_plus_the_heave_acceler
     scale = 1000.0 * 9.81 * 0.06
     assert np.max(np.abs(floor.values[late] - expected[late])) < 0.04 * scale
     assert np.ptp(expected[late]) > 0.25 * scale  # the heave is felt: +-15 % of rho g h
+
+
+def test_one_point_to_inertial_is_the_arrays_to_the_last_bit():
+    """`point_to_inertial` (a probe's point, in floats) repeats `to_inertial` exactly."""
+    from mps_cli.motion import TankState, point_to_inertial, to_inertial
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        state = TankState(*rng.normal(size=6))
+        b = rng.normal(size=2) * 10.0 ** rng.integers(-3, 2)
+        expected = to_inertial(np.array([b]), state)[0]
+        assert point_to_inertial(float(b[0]), float(b[1]), state) == (expected[0], expected[1])
