@@ -358,33 +358,30 @@ def _create_restart(f: h5py.File, layout: dict[str, RestartArray]) -> None:
 
 
 def _append(dataset: h5py.Dataset, values: np.ndarray) -> None:
-    """Rows appended to a dataset that grows along its first axis."""
+    """Rows appended to a dataset that grows along its first axis, by HDF5's own write on their
+    hyperslab (see `_write`); rows of another shape are refused before the dataset grows."""
+    values = np.asarray(values, dtype=dataset.dtype, order="C")
     start, *tail = dataset.shape
-    if np.shape(values)[1:] != tuple(tail):  # before the dataset grows by rows it would not get
-        raise ValueError(f"rows of {dataset.name} have shape {tuple(tail)}, the values {np.shape(values)[1:]}")
+    if values.shape[1:] != tuple(tail):
+        raise ValueError(f"rows of {dataset.name} have shape {tuple(tail)}, the values {values.shape[1:]}")
     dataset.id.set_extent((start + len(values), *tail))
     if len(values):
-        _write(dataset, values, start)
+        file_space = dataset.id.get_space()
+        file_space.select_hyperslab((start,) + (0,) * len(tail), values.shape)
+        dataset.id.write(h5py.h5s.create_simple(values.shape), file_space, values)
 
 
-def _write(dataset: h5py.Dataset, values: Any, start: int | None = None) -> None:
-    """dataset[...] = values, or with `start` dataset[start:start + len(values)] = values, in one
-    call of HDF5's own write. h5py's item assignment builds its selections in Python, 0.1-0.25 ms
-    a call: most of the 10 ms a frame of case 1 took to write (about 30 writes a frame: the frame,
-    the probe and diagnostics rows since the last one, the restart slot). The values are cast to
-    the dataset's type first, as item assignment casts them; their shape must be the dataset's (or
-    its rows'): HDF5 would read a whole dataset's worth from a smaller buffer."""
+def _write(dataset: h5py.Dataset, values: Any) -> None:
+    """dataset[...] = values, in one call of HDF5's own write. h5py's item assignment builds its
+    selections in Python, 0.1-0.25 ms a call: most of the 10 ms a frame of case 1 took to write
+    (about 30 writes a frame: the frame, the probe and diagnostics rows since the last one, the
+    restart slot). The values are cast to the dataset's type first, as item assignment casts them;
+    their shape must be the dataset's: HDF5 would read a whole dataset's worth from a smaller
+    buffer."""
     values = np.asarray(values, dtype=dataset.dtype, order="C")
-    if start is None:
-        if values.shape != dataset.shape:
-            raise ValueError(f"{dataset.name} has shape {dataset.shape}, the values {values.shape}")
-        dataset.id.write(h5py.h5s.ALL, h5py.h5s.ALL, values)
-        return
-    if values.shape[1:] != dataset.shape[1:]:
-        raise ValueError(f"rows of {dataset.name} have shape {dataset.shape[1:]}, the values {values.shape[1:]}")
-    file_space = dataset.id.get_space()
-    file_space.select_hyperslab((start,) + (0,) * (values.ndim - 1), values.shape)
-    dataset.id.write(h5py.h5s.create_simple(values.shape), file_space, values)
+    if values.shape != dataset.shape:
+        raise ValueError(f"{dataset.name} has shape {dataset.shape}, the values {values.shape}")
+    dataset.id.write(h5py.h5s.ALL, h5py.h5s.ALL, values)
 
 
 # --------------------------------------------------------------------------------------------------
